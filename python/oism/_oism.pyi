@@ -349,6 +349,8 @@ def simulate(
     *,
     settle_time: Optional[float] = None,
     settle_tol: Optional[float] = None,
+    noise: float = 0.0,
+    noise_seed: int = 0,
 ) -> Trajectory: ...
 def sweep_runs(
     ctrl: Controller,

@@ -3,7 +3,9 @@
 Subcommands are registered in :data:`COMMANDS` as ``name -> (help, add_arguments, run)``, so a
 new one is one entry and one module. Exit codes: 0 success, 1 an :class:`oism.OismError` (the
 design or the loop failed; one line on stderr), 2 a usage error (argparse) or a bad
-configuration (:class:`oism.ConfigError`, one line naming the key).
+configuration (:class:`oism.ConfigError`, one line naming the key), 3 a run that finished but
+failed one of its checks against the design's promise (one WARNING line per check on stderr,
+and at the top of report.md).
 """
 
 from __future__ import annotations
@@ -41,11 +43,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="oism",
         description="Min-max output integral sliding mode control (Bejarano, Poznyak & Fridman, ACC 2007).",
+        epilog="exit status: 0 every check passed; 1 the design or the loop failed; 2 usage or "
+        "configuration error; 3 a run finished but failed a check against the design's promise "
+        "(estimate converged by t_c, sliding kept, cost within 2 % of V*, |gamma| <= q, "
+        "|x_a(0)| <= mu, T within the design horizon): one WARNING line each on stderr.",
     )
     parser.add_argument("--version", action="version", version=f"oism {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (help_text, add_arguments, run) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           epilog="exit status: 0 ok; 1 design/loop error; 2 usage/config error; "
+                           "3 a run failed a check against the design's promise (WARNING lines).")
         add_arguments(p)
         p.set_defaults(_run=run)
     return parser

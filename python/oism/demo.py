@@ -21,7 +21,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, Optional, TextIO
+from typing import Any, Dict, List, Mapping, Optional, TextIO
 
 import numpy as np
 
@@ -212,6 +212,11 @@ def execute(cfg: Any, out_dir: Optional[Path], *, out: Optional[TextIO] = None,
                 line += f", {label} = " + fmt.format(v)
         print(line, file=out)
 
+    # Every run checks itself against the design's promise (Trajectory.summary()["checks"]).
+    warnings = failed_checks(runs)
+    for w in warnings:
+        print(f"WARNING: {w}", file=sys.stderr)
+    data["warnings"] = warnings
     data["controller"] = {
         "dt": cfg.dt, "q": cfg.q, "mu": cfg.mu, "tau": gains.get("tau", cfg.tau),
         "gains_mode": "auto" if cfg.gains == "auto" else "overrides",
@@ -244,6 +249,33 @@ def execute(cfg: Any, out_dir: Optional[Path], *, out: Optional[TextIO] = None,
     return data
 
 
+#: Exit status of ``oism demo`` / ``oism run`` when a run failed one of its checks.
+EXIT_CHECK_FAILED = 3
+
+
+def failed_checks(runs: Mapping[str, Mapping[str, Any]]) -> List[str]:
+    """One line per failed check of each run's ``summary()["checks"]``."""
+    lines: List[str] = []
+    for name, s in runs.items():
+        for c in s.get("checks") or []:
+            if c.get("passed") is False:
+                lines.append(
+                    f"{name.replace('_', ' ')}: {c['name']} failed: {c['detail']}: "
+                    f"{c['value']:.4g} against {c['threshold']:.4g}"
+                )
+    return lines
+
+
+def _finish(command: str, data: Mapping[str, Any], t0: float, out: TextIO) -> int:
+    warnings = data.get("warnings") or []
+    if warnings:
+        print(f"oism {command}: finished in {time.perf_counter() - t0:.1f} s with "
+              f"{len(warnings)} failed check(s) (exit {EXIT_CHECK_FAILED})", file=out)
+        return EXIT_CHECK_FAILED
+    print(f"oism {command}: done in {time.perf_counter() - t0:.1f} s, every check passed", file=out)
+    return 0
+
+
 def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     """``oism demo``: the example of spec §6 end to end. Returns the exit code."""
     from . import config as _config
@@ -262,9 +294,8 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
         des = _oism.minmax_lq(ex.system, ex.x0, ex.T, args.tol, grid=args.grid, max_iterations=args.max_iterations)
         print(design_report(ex, des), file=out)
         return 0
-    execute(cfg, getattr(args, "out", Path(DEFAULT_OUT)), out=out)
-    print(f"oism demo: done in {time.perf_counter() - t0:.1f} s", file=out)
-    return 0
+    data = execute(cfg, getattr(args, "out", Path(DEFAULT_OUT)), out=out)
+    return _finish("demo", data, t0, out)
 
 
 def run_config(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
@@ -275,6 +306,5 @@ def run_config(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     t0 = time.perf_counter()
     cfg = _config.load(args.config)
     out_dir = args.out if args.out is not None else (cfg.out_dir or Path(f"oism-{Path(args.config).stem}"))
-    execute(cfg, out_dir, out=out, source=str(args.config))
-    print(f"oism run: done in {time.perf_counter() - t0:.1f} s", file=out)
-    return 0
+    data = execute(cfg, out_dir, out=out, source=str(args.config))
+    return _finish("run", data, t0, out)

@@ -194,8 +194,9 @@ def format_gain(v: Any) -> str:
 
 
 #: The gains shown first (in this order) in printed and Markdown reports; the rest follow.
-MAIN_GAINS = ("beta", "m", "tau", "tau_rule", "injection", "filter_order", "observer_poles_re",
-              "kappa", "eta", "r0", "bound", "observability_index", "overridden")
+MAIN_GAINS = ("injection", "t_c", "t_c_rule", "predicted_error", "t_c_meets_target", "noise",
+              "beta", "b", "observer_poles_re", "r0", "observability_index", "tau", "filter_order",
+              "m", "kappa", "eta", "bound", "overridden")
 
 
 def ordered_gains(gains: Mapping[str, Any], main_only: bool = False) -> List[Tuple[str, Any]]:
@@ -231,6 +232,13 @@ def write_report(path: Path, data: Mapping[str, Any]) -> Path:
         "Min-max output integral sliding mode control (Bejarano, Poznyak & Fridman, ACC 2007), "
         f"oism {data.get('oism_version', '')}.",
         "",
+    ]
+    warnings = list(data.get("warnings") or [])
+    if warnings:
+        lines += ["## Warnings: the run did not do what the design promised", ""]
+        lines += [f"- WARNING: {w}" for w in warnings]
+        lines += [""]
+    lines += [
         f"System: N = {sysd['N']} plants, n̄ = {sysd['n']}, m = {sysd['m']}, p̄ = {sysd['p']}, "
         f"observability index l = {sysd['observability_index']}.",
         "",

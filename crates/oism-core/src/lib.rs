@@ -12,6 +12,7 @@
 extern crate alloc;
 
 pub mod error;
+pub mod finite_time;
 pub mod gains;
 pub mod r#loop;
 pub mod model;

@@ -250,6 +250,7 @@ impl Controller {
         st.y_o.as_mut_slice().copy_from_slice(st.y.as_slice());
         if sc {
             self.plant.sub_cb(st.s.as_slice(), st.y_o.as_mut_slice());
+            self.observer.sliding_input(&mut st.obs, st.s.as_slice());
         }
         // 1. x̂.
         self.observer

@@ -57,6 +57,8 @@
 //!
 //! All updates are one explicit Euler step per sample (spec §5, step 4).
 use crate::error::{Error, Result};
+pub use crate::finite_time::Window;
+use crate::finite_time::{zoh_advance, FiniteTime, ZohScratch};
 use crate::gains::Profile;
 use crate::model::StackedPlant;
 use crate::num;
@@ -93,6 +95,16 @@ pub enum Injection {
         alpha: Vec<Profile>,
         /// `λ_k(t)` (proportional gain, e.g. `1.5 √α_k`).
         lambda: Vec<Profile>,
+    },
+    /// The finite-time estimate of the Luenberger error from the outputs over a window of
+    /// `window` samples, with the exact sampled error model (see [`crate::finite_time`]); the
+    /// default. Needs sliding-compensated coordinates; the filter options do not apply.
+    FiniteTime {
+        /// The windows, lengthening: each estimate replaces the previous one (the first the
+        /// prior x̃) at its sample K; the last K is t_c/dt.
+        windows: Vec<Window>,
+        /// b(t) ≥ |x − x̃(t)|, the a-priori bound that `x̂ − x̃` is projected onto.
+        bound: Profile,
     },
     /// Levant's differentiator of order l on `e_y` in place of the hierarchy.
     Differentiator {
@@ -178,6 +190,15 @@ impl ObserverConfig {
                 check_list("observer.injection.alpha", alpha)?;
                 check_list("observer.injection.lambda", lambda)?;
             }
+            Injection::FiniteTime { bound, .. } => {
+                bound.validate("observer.injection.bound")?;
+                if self.coordinates != Coordinates::SlidingCompensated {
+                    return Err(Error::value(
+                        "observer.coordinates",
+                        "the finite-time observer needs sliding-compensated coordinates (its error model has no unknown input only there)",
+                    ));
+                }
+            }
             Injection::Differentiator { lipschitz, lambda } => {
                 lipschitz.validate("observer.injection.lipschitz")?;
                 if l > MAX_DIFFERENTIATOR_ORDER {
@@ -198,9 +219,11 @@ impl ObserverConfig {
                 }
             }
         }
-        if self.lag_compensation
-            && self.filter_order < 2
-            && !matches!(self.injection, Injection::Differentiator { .. })
+        let no_filter = matches!(
+            self.injection,
+            Injection::Differentiator { .. } | Injection::FiniteTime { .. }
+        );
+        if self.lag_compensation && self.filter_order < 2 && !no_filter
         {
             return Err(Error::value(
                 "observer.lag_compensation",
@@ -213,7 +236,7 @@ impl ObserverConfig {
                 format!("{} stages is more than the 8 supported", self.filter_order),
             ));
         }
-        if self.filter_order > 0 && !matches!(self.injection, Injection::Differentiator { .. }) {
+        if self.filter_order > 0 && !no_filter {
             let stage = self.tau / self.filter_order as f64;
             if stage <= dt {
                 return Err(Error::value(
@@ -246,6 +269,9 @@ pub struct Observer {
     l_op: num::DenseOp,
     /// λ_0..λ_l of the differentiator.
     lambda: [f64; MAX_DIFFERENTIATOR_ORDER + 1],
+    /// The finite-time estimator (for [`Injection::FiniteTime`]).
+    finite: Option<FiniteTime>,
+    dt: f64,
 }
 
 /// The observer's state and preallocated work space.
@@ -275,6 +301,19 @@ pub struct ObserverState {
     tmp_n: DVector<f64>,
     tmp_m: DVector<f64>,
     tmp_r: alloc::vec::Vec<f64>,
+    /// Samples advanced.
+    pub(crate) k: usize,
+    /// Finite-time estimator: the running sum `Σ N_j e_y(k_j)`, r̂, whether r̂ is in use, the
+    /// input of the exact update and its work space (all empty for the other injections).
+    ft_acc: alloc::vec::Vec<f64>,
+    pub(crate) ft_rhat: alloc::vec::Vec<f64>,
+    pub(crate) ft_active: bool,
+    ft_w: alloc::vec::Vec<f64>,
+    ft_ey: alloc::vec::Vec<f64>,
+    /// s of the previous sample and the difference (finite-time only).
+    ft_s_prev: alloc::vec::Vec<f64>,
+    ft_ds: alloc::vec::Vec<f64>,
+    zoh: Option<ZohScratch>,
 }
 
 impl ObserverState {
@@ -290,6 +329,14 @@ impl ObserverState {
     /// `ζ^k = C x_a^k`, k = 1..l.
     pub fn zeta(&self, k: usize) -> &DVector<f64> {
         &self.zeta[k - 1]
+    }
+    /// The finite-time estimate r̂ of `x − x̃` once in use (from sample K_w on), unprojected.
+    pub fn finite_time_estimate(&self) -> Option<&[f64]> {
+        self.ft_active.then_some(self.ft_rhat.as_slice())
+    }
+    /// Samples advanced.
+    pub fn samples(&self) -> usize {
+        self.k
     }
     /// `s^k` of the last step, k = 1..l (for the differentiator, `s^1 = z_0 − e_y`).
     pub fn s_level(&self, k: usize) -> &DVector<f64> {
@@ -330,8 +377,18 @@ impl Observer {
             }
             _ => plant.h_pinv().clone(),
         };
+        let finite = match &config.injection {
+            Injection::FiniteTime { windows, bound } => Some(FiniteTime::new(
+                plant,
+                &config.l_gain,
+                dt,
+                windows,
+                bound.clone(),
+            )?),
+            _ => None,
+        };
         let apply = match &config.injection {
-            Injection::Differentiator { .. } => None,
+            Injection::Differentiator { .. } | Injection::FiniteTime { .. } => None,
             _ => PinvApply::structured(plant, &h_pinv),
         }
         .unwrap_or_else(|| PinvApply::Dense(num::DenseOp::new(&h_pinv)));
@@ -342,7 +399,20 @@ impl Observer {
             apply,
             l_op,
             lambda,
+            finite,
+            dt,
         })
+    }
+
+    /// The finite-time estimator, if that is the injection.
+    pub fn finite_time(&self) -> Option<&FiniteTime> {
+        self.finite.as_ref()
+    }
+
+    /// The designed convergence time t_c = K_w·dt of the finite-time estimator (None for the
+    /// other injections, which promise none).
+    pub fn convergence_time(&self) -> Option<f64> {
+        self.finite.as_ref().map(|f| f.window() as f64 * self.dt)
     }
 
     /// True if `H⁺ V` is applied as block-diagonal plus low rank (else as a dense product).
@@ -382,7 +452,8 @@ impl Observer {
         let cfg = &self.config;
         let is_st = matches!(cfg.injection, Injection::SuperTwisting { .. });
         let is_d = matches!(cfg.injection, Injection::Differentiator { .. });
-        let order = if is_d { 0 } else { cfg.filter_order };
+        let is_ft = matches!(cfg.injection, Injection::FiniteTime { .. });
+        let order = if is_d || is_ft { 0 } else { cfg.filter_order };
         let mut st = ObserverState {
             x_tilde: x_tilde0.clone(),
             zeta: vec![DVector::zeros(p); l],
@@ -408,6 +479,15 @@ impl Observer {
             tmp_n: DVector::zeros(n),
             tmp_m: DVector::zeros(m),
             tmp_r: vec![0.0; self.apply.rank()],
+            k: 0,
+            ft_acc: vec![0.0; self.finite.as_ref().map_or(0, |f| n * f.windows().len())],
+            ft_rhat: vec![0.0; if self.finite.is_some() { n } else { 0 }],
+            ft_active: false,
+            ft_w: vec![0.0; if self.finite.is_some() { n } else { 0 }],
+            ft_ey: vec![0.0; if self.finite.is_some() { p } else { 0 }],
+            ft_s_prev: vec![0.0; if self.finite.is_some() { m } else { 0 }],
+            ft_ds: vec![0.0; if self.finite.is_some() { m } else { 0 }],
+            zoh: self.finite.as_ref().map(|_| ZohScratch::new(n, m)),
         };
         st.zeta[0].copy_from(y0);
         Self::powers_x(plant, &mut st);
@@ -437,6 +517,19 @@ impl Observer {
         }
     }
 
+    /// Before [`Self::estimate`] in sliding-compensated coordinates: the finite-time observer's
+    /// x̃ takes the motion of s within the last sample (`s(0) = 0`, so nothing at k = 0).
+    #[inline]
+    pub fn sliding_input(&self, st: &mut ObserverState, s: &[f64]) {
+        if let Some(ft) = &self.finite {
+            for ((d, a), b) in st.ft_ds.iter_mut().zip(s).zip(&st.ft_s_prev) {
+                *d = a - b;
+            }
+            st.ft_s_prev.copy_from_slice(s);
+            ft.hold_correction(&st.ft_ds, st.x_tilde.as_mut_slice());
+        }
+    }
+
     /// Step 1 of spec §5: `e_y = y_o − C x̃`, `V = [e_y; v̄^1; …]`, `x̂_o = x̃ + H⁺ V`.
     pub fn estimate(
         &self,
@@ -456,12 +549,27 @@ impl Observer {
             *e = y - *e;
             *v = *e;
         }
-        for k in 1..=plant.observability_index() {
-            vbig[k * p..(k + 1) * p].copy_from_slice(st.est[k - 1].as_slice());
-        }
         x_hat_o
             .as_mut_slice()
             .copy_from_slice(st.x_tilde.as_slice());
+        if let Some(ft) = &self.finite {
+            if ft.accumulate(st.k, st.ey.as_slice(), &mut st.ft_acc, &mut st.ft_rhat) {
+                st.ft_active = true;
+            }
+            if st.ft_active {
+                // x̂ = x̃ + clip(r̂, b(t)): never farther from x than the prior's bound allows.
+                let nr = num::norm(&st.ft_rhat);
+                let b = ft.bound.eval(st.k as f64 * self.dt);
+                let c = if nr > b { b / nr } else { 1.0 };
+                for (x, r) in x_hat_o.as_mut_slice().iter_mut().zip(&st.ft_rhat) {
+                    *x += c * r;
+                }
+            }
+            return;
+        }
+        for k in 1..=plant.observability_index() {
+            vbig[k * p..(k + 1) * p].copy_from_slice(st.est[k - 1].as_slice());
+        }
         self.apply.apply(
             plant,
             st.vbig.as_slice(),
@@ -483,6 +591,11 @@ impl Observer {
         f_o: &DVector<f64>,
     ) {
         let l = plant.observability_index();
+        if let Some(ft) = &self.finite {
+            self.advance_finite_time(ft, plant, st, dt, f_o);
+            st.k += 1;
+            return;
+        }
         Self::powers_x(plant, st);
         match &self.config.injection {
             Injection::Differentiator { lipschitz, .. } => {
@@ -501,6 +614,29 @@ impl Observer {
             .zip(f_o.as_slice())
         {
             *x += dt * (a + f);
+        }
+        st.k += 1;
+    }
+
+    /// The exact update of x̃ (input `F_o + L e_y` held over the sample) and, once in use, of r̂
+    /// (`r̂ ← Φ r̂`, i.e. input `−L C r̂`).
+    fn advance_finite_time(
+        &self,
+        ft: &FiniteTime,
+        plant: &StackedPlant,
+        st: &mut ObserverState,
+        dt: f64,
+        f_o: &DVector<f64>,
+    ) {
+        let zoh = st.zoh.as_mut().expect("finite-time work space");
+        st.ft_w.copy_from_slice(f_o.as_slice());
+        self.l_op.apply_acc(1.0, st.ey.as_slice(), &mut st.ft_w);
+        zoh_advance(plant, ft.taylor, dt, st.x_tilde.as_mut_slice(), &st.ft_w, zoh);
+        if st.ft_active {
+            plant.c_into(&st.ft_rhat, &mut st.ft_ey);
+            st.ft_w.iter_mut().for_each(|v| *v = 0.0);
+            self.l_op.apply_acc(-1.0, &st.ft_ey, &mut st.ft_w);
+            zoh_advance(plant, ft.taylor, dt, &mut st.ft_rhat, &st.ft_w, zoh);
         }
     }
 
@@ -618,8 +754,8 @@ impl Observer {
                         st.vk[i][j] += st.w[i][j];
                     }
                 }
-                Injection::Differentiator { .. } => {
-                    unreachable!("handled by advance_differentiator")
+                Injection::Differentiator { .. } | Injection::FiniteTime { .. } => {
+                    unreachable!("handled by advance_differentiator / advance_finite_time")
                 }
             }
         }

@@ -543,7 +543,47 @@ pub struct SimOptions {
     pub settle_time: Option<f64>,
     /// Tolerance on `|x − x̂|` for [`Summary::settling_time`] (default: 5 % of max |x|).
     pub settle_tol: Option<f64>,
+    /// Standard deviation of white Gaussian noise added to each output sample the controller
+    /// sees (0: none). The plant and the costs are not affected.
+    pub noise: f64,
+    /// Seed of the output noise.
+    pub noise_seed: u64,
+    /// What the controller was designed for, to check the run against ([`Summary::checks`]).
+    pub promise: Option<Promise>,
 }
+
+/// What a controller promises and under which assumptions (for [`Summary::checks`]).
+#[derive(Clone, Debug, Default)]
+pub struct Promise {
+    /// The bound q(t) ≥ |γ(t)| of A2 it was tuned for (its largest value if a table).
+    pub q: Option<f64>,
+    /// The bound μ ≥ |x_a(0)| of A3.
+    pub mu: Option<f64>,
+    /// The design's nominal x(0): the designed costs are promised from it.
+    pub x0: Option<Vec<f64>>,
+}
+
+/// One check of a run against the design's promise.
+#[derive(Clone, Debug, Serialize)]
+pub struct Check {
+    /// Its name.
+    pub name: String,
+    /// Passed (true), failed (false) or not applicable to this run (None).
+    pub passed: Option<bool>,
+    /// The measured figure.
+    pub value: f64,
+    /// The threshold it is held against.
+    pub threshold: f64,
+    /// What was measured, against what.
+    pub detail: String,
+}
+
+/// Relative error `|x − x̂| / max|x|` allowed from t_c on.
+pub const CONVERGED_TOL: f64 = 0.01;
+/// `max|s| / (max β·dt)` allowed.
+pub const SLIDING_TOL: f64 = 5.0;
+/// Achieved worst cost over the designed value, minus one, allowed.
+pub const COST_TOL: f64 = 0.02;
 
 impl Default for SimOptions {
     fn default() -> Self {
@@ -555,6 +595,9 @@ impl Default for SimOptions {
             costs: None,
             settle_time: None,
             settle_tol: None,
+            noise: 0.0,
+            noise_seed: 0,
+            promise: None,
         }
     }
 }
@@ -629,6 +672,34 @@ pub struct Summary {
     pub cost_rel_error: Option<Vec<f64>>,
     /// worst achieved / designed value − 1.
     pub worst_cost_rel_error: Option<f64>,
+    /// The time from which the estimate is checked: the designed t_c, or 0.05 T for an
+    /// observer that designs none.
+    pub t_c: f64,
+    /// Whether `t_c` was designed (false: the 0.05 T stand-in).
+    pub t_c_designed: bool,
+    /// max |x − x̂| over samples with t ≥ t_c.
+    pub converged_error: f64,
+    /// |x(0) − x̂(0)|.
+    pub initial_error: f64,
+    /// |x(0) − x̃(0)| (the prior's error).
+    pub prior_error: f64,
+    /// max over t of |x − x̂| / (2 b(t)), b the a-priori bound (finite-time observer only).
+    pub max_error_over_bound: Option<f64>,
+    /// min over t of β(t) − |γ(t)| − |G C A (x − x̂)|: the sliding condition's margin.
+    pub min_sliding_margin: f64,
+    /// max |γ(t)|.
+    pub max_gamma: f64,
+    /// The run against the design's promise: estimate converged by t_c, sliding kept, cost
+    /// within 2 % of the design, and the assumptions (|γ| ≤ q, |x_a(0)| ≤ μ, T within the
+    /// design's horizon).
+    pub checks: Vec<Check>,
+}
+
+impl Summary {
+    /// The checks that failed.
+    pub fn failed_checks(&self) -> impl Iterator<Item = &Check> {
+        self.checks.iter().filter(|c| c.passed == Some(false))
+    }
 }
 
 /// A recorded run. Rows are recorded samples.
@@ -724,6 +795,12 @@ pub fn simulate_with(
     if opts.record_every == 0 {
         return Err(Error::value("record_every", "must be >= 1"));
     }
+    if !(opts.noise.is_finite() && opts.noise >= 0.0) {
+        return Err(Error::value(
+            "noise",
+            format!("{} must be finite and >= 0", opts.noise),
+        ));
+    }
     let xo = plant.x_offsets().to_vec();
     let yo = plant.y_offsets().to_vec();
     if let Some(w) = &opts.costs {
@@ -748,8 +825,32 @@ pub fn simulate_with(
     let _ = &yo;
 
     let mut y = vec![0.0; p];
+    let mut rng = SplitMix64::new(opts.noise_seed);
+    let noisy = opts.noise > 0.0;
+    let mut add_noise = |y: &mut [f64]| {
+        if noisy {
+            y.iter_mut().for_each(|v| *v += opts.noise * rng.normal());
+        }
+    };
     sim.output(&mut y);
+    add_noise(&mut y);
     let mut st = State::new(ctrl, &y, opts.x_tilde0.as_deref())?;
+    let (t_c, t_c_designed) = match ctrl.observer().convergence_time() {
+        Some(t) if !opts.full_state => (t, true),
+        _ => (0.05 * horizon, false),
+    };
+    let bound = ctrl.observer().finite_time().map(|f| f.bound().clone());
+    let gca_rm = oism_core::num::row_major(plant.gca());
+    let prior_error = {
+        let xt = opts.x_tilde0.clone().unwrap_or_else(|| vec![0.0; n]);
+        oism_core::num::norm(&x0_true.iter().zip(&xt).map(|(a, b)| a - b).collect::<Vec<_>>())
+    };
+    let mut max_err_b: Option<f64> = bound.as_ref().map(|_| 0.0);
+    let mut min_margin = f64::INFINITY;
+    let mut max_gamma = 0.0f64;
+    let mut converged_error = 0.0f64;
+    let mut initial_error = 0.0;
+    let mut gerr = vec![0.0; m];
     let mut u = vec![0.0; m];
     let mut g = vec![0.0; m];
     let mut d = vec![0.0; n];
@@ -784,6 +885,9 @@ pub fn simulate_with(
     for j in 0..=steps {
         let t = j as f64 * dt;
         sim.output(&mut y);
+        if j > 0 {
+            add_noise(&mut y);
+        }
         let x = sim.x();
         let xn_norm = oism_core::num::norm(x);
         if !(xn_norm.is_finite() && xn_norm <= limit) {
@@ -820,11 +924,25 @@ pub fn simulate_with(
         sm.max_abs_s = sm.max_abs_s.max(oism_core::num::norm(st.s()));
         sm.max_beta_dt = sm.max_beta_dt.max(st.beta() * dt);
         sm.max_state = sm.max_state.max(xn_norm);
+        for i in 0..n {
+            err[i] = x[i] - st.x_hat()[i];
+        }
+        let en = oism_core::num::norm(&err);
+        if j == 0 {
+            initial_error = en;
+        }
+        if t >= t_c - 1e-9 * dt {
+            converged_error = converged_error.max(en);
+        }
+        if let (Some(b), Some(mb)) = (&bound, max_err_b.as_mut()) {
+            *mb = mb.max(en / (2.0 * b.eval(t)));
+        }
+        let gn = oism_core::num::norm(&g);
+        max_gamma = max_gamma.max(gn);
+        oism_core::num::mat_vec(&gca_rm, &err, &mut gerr);
+        min_margin = min_margin.min(st.beta() - gn - oism_core::num::norm(&gerr));
         if settled {
-            for i in 0..n {
-                err[i] = x[i] - st.x_hat()[i];
-            }
-            sm.settled_error = sm.settled_error.max(oism_core::num::norm(&err));
+            sm.settled_error = sm.settled_error.max(en);
             let gap: f64 = st
                 .u0()
                 .iter()
@@ -909,6 +1027,154 @@ pub fn simulate_with(
         sm.designed_costs = w.designed.clone();
         sm.designed_value = w.designed_value;
     }
+    sm.t_c = t_c;
+    sm.t_c_designed = t_c_designed;
+    sm.converged_error = converged_error;
+    sm.initial_error = initial_error;
+    sm.prior_error = prior_error;
+    sm.max_error_over_bound = max_err_b;
+    sm.min_sliding_margin = min_margin;
+    sm.max_gamma = max_gamma;
+    sm.checks = checks(ctrl, &sm, opts, x0_true, horizon, tr.diverged.is_some());
     tr.summary = sm;
     Ok(tr)
+}
+
+/// The run against the promise (see [`Summary::checks`]).
+fn checks(
+    ctrl: &Controller,
+    sm: &Summary,
+    opts: &SimOptions,
+    x0: &[f64],
+    horizon: f64,
+    diverged: bool,
+) -> Vec<Check> {
+    let mut out = vec![];
+    let check = |name: &str, passed: Option<bool>, value: f64, threshold: f64, detail: String| Check {
+        name: name.into(),
+        passed,
+        value,
+        threshold,
+        detail,
+    };
+    if diverged {
+        out.push(check(
+            "diverged",
+            Some(false),
+            f64::NAN,
+            0.0,
+            "the loop diverged before the horizon".into(),
+        ));
+    }
+    if opts.full_state {
+        out.push(check(
+            "estimate_converged",
+            None,
+            0.0,
+            CONVERGED_TOL,
+            "full-state run: no estimate".into(),
+        ));
+    } else {
+        let rel = sm.converged_error / sm.max_state.max(f64::MIN_POSITIVE);
+        out.push(check(
+            "estimate_converged",
+            Some(rel <= CONVERGED_TOL && !diverged),
+            rel,
+            CONVERGED_TOL,
+            format!(
+                "max|x − x̂| / max|x| over t >= t_c = {:.4} s ({})",
+                sm.t_c,
+                if sm.t_c_designed {
+                    "designed"
+                } else {
+                    "no designed t_c: 0.05 T"
+                }
+            ),
+        ));
+    }
+    let ratio = sm.max_abs_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);
+    out.push(check(
+        "sliding_kept",
+        Some(ratio <= SLIDING_TOL && !diverged),
+        ratio,
+        SLIDING_TOL,
+        format!(
+            "max|s| / (max β·dt) over the run (min β − |γ| − |GCA(x − x̂)| = {:.3e})",
+            sm.min_sliding_margin
+        ),
+    ));
+    let des_x0 = opts.promise.as_ref().and_then(|p| p.x0.as_ref());
+    let design_horizon = ctrl.config().horizon;
+    let same_x0 = des_x0.is_some_and(|d| {
+        d.len() == x0.len()
+            && d.iter()
+                .zip(x0)
+                .all(|(a, b)| (a - b).abs() <= 1e-12 * (1.0 + a.abs()))
+    });
+    match (sm.worst_cost, sm.designed_value) {
+        (Some(w), Some(v)) if same_x0 && (horizon - design_horizon).abs() <= 0.5 * ctrl.dt() => {
+            let rel = w / v - 1.0;
+            out.push(check(
+                "cost",
+                Some(rel <= COST_TOL),
+                rel,
+                COST_TOL,
+                format!("worst achieved cost {w:.6} against the designed V* = {v:.6}"),
+            ));
+        }
+        _ => out.push(check(
+            "cost",
+            None,
+            f64::NAN,
+            COST_TOL,
+            "not applicable: the design's cost is promised from its own x(0) over its horizon".into(),
+        )),
+    }
+    let promise = opts.promise.clone().unwrap_or_default();
+    match promise.q {
+        Some(q) => out.push(check(
+            "gamma_within_q",
+            Some(sm.max_gamma <= q * (1.0 + 1e-12)),
+            sm.max_gamma,
+            q,
+            format!("max|γ(t)| against the q = {q} the gains were tuned for (A2)"),
+        )),
+        None => out.push(check(
+            "gamma_within_q",
+            None,
+            sm.max_gamma,
+            f64::NAN,
+            "no q known".into(),
+        )),
+    }
+    match promise.mu {
+        Some(mu) => {
+            let xo = ctrl.plant().x_offsets();
+            let worst = (0..xo.len() - 1)
+                .map(|a| oism_core::num::norm(&x0[xo[a]..xo[a + 1]]))
+                .fold(0.0, f64::max);
+            out.push(check(
+                "x0_within_mu",
+                Some(worst <= mu * (1.0 + 1e-12)),
+                worst,
+                mu,
+                format!("max_a |x_a(0)| against μ = {mu} (A3)"),
+            ))
+        }
+        None => out.push(check(
+            "x0_within_mu",
+            None,
+            f64::NAN,
+            f64::NAN,
+            "no μ known".into(),
+        )),
+    }
+    out.push(check(
+        "horizon_within_design",
+        Some(horizon <= design_horizon + 0.5 * ctrl.dt()),
+        horizon,
+        design_horizon,
+        "T of the run against the design's horizon (the schedule is held beyond it)".into(),
+    ));
+    out
 }

@@ -117,3 +117,143 @@ pub fn random_system(
     }
     unreachable!()
 }
+
+/// One case of the output-feedback suite: a random well-posed system, its min-max design from
+/// a random x(0) in the A3 ball, and a random γ within q.
+#[derive(Clone, Debug)]
+pub struct SuiteCase {
+    /// Case index (the seed of its draws).
+    pub index: usize,
+    /// The seed that produced the system.
+    pub seed: u64,
+    /// The system.
+    pub system: MultiPlant,
+    /// The true (and nominal) x(0), with `|x_a(0)| ≤ mu` per plant.
+    pub x0: DVector<f64>,
+    /// μ of A3.
+    pub mu: f64,
+    /// q of A2 (constant).
+    pub q: f64,
+    /// γ with `|γ(t)| ≤ q`.
+    pub gamma: crate::simulate::Gamma,
+}
+
+/// Sizes for a target observability index: `p_a`, `n_a` per plant with
+/// `p̄ + (l−1)(p̄−m) < n̄ ≤ p̄ + l(p̄−m)` (each level after the first adds at most p̄ − m rows,
+/// since `C Ã = (I − C B G) C A`), so that a generic system has index l exactly.
+fn suite_sizes(rng: &mut SplitMix64, np: usize, m: usize, l: usize) -> Option<(Vec<usize>, Vec<usize>)> {
+    for _ in 0..200 {
+        let pa: Vec<usize> = (0..np).map(|_| 1 + (rng.next_u64() % 2) as usize).collect();
+        let p: usize = pa.iter().sum();
+        if p <= m {
+            continue;
+        }
+        let lo = p + (l - 1) * (p - m) + 1;
+        let hi = p + l * (p - m);
+        let n = lo + (rng.next_u64() as usize) % (hi - lo + 1);
+        // Split n over the plants with p_a ≤ n_a ≤ 6.
+        let base: usize = pa.iter().sum();
+        if n < base || n > 6 * np {
+            continue;
+        }
+        let mut na = pa.clone();
+        let mut left = n - base;
+        let mut guard = 0;
+        while left > 0 && guard < 1000 {
+            let i = (rng.next_u64() as usize) % np;
+            if na[i] < 6 {
+                na[i] += 1;
+                left -= 1;
+            }
+            guard += 1;
+        }
+        if left == 0 {
+            return Some((na, pa));
+        }
+    }
+    None
+}
+
+/// Case `index` of the seeded output-feedback suite: l = 1 + index mod 4, m = 1 + (index / 4)
+/// mod 2, N = 2 + index mod 3, mixed n_a ≤ 6 and p_a ∈ {1, 2}; A ~ N(0, 1/n_a) − 0.3 I,
+/// B, C ~ N(0, 1). A candidate is kept when A1, A4 and A5 hold, l is the target, H is not
+/// near rank deficient (σ_min/σ_max > 1e-4), and its min-max design over `horizon` succeeds with
+/// `max_t ‖K(t)‖ ≤ 30`. x(0): per plant a random direction of norm in [0.3, 1]·μ, μ = 1.5;
+/// γ: smooth random within q = 1.
+pub fn suite_case(index: usize, horizon: f64) -> (SuiteCase, crate::MinMaxDesign) {
+    let l = 1 + index % 4;
+    let m = 1 + (index / 4) % 2;
+    let np = 2 + index % 3;
+    let (mu, q) = (1.5, 1.0);
+    let mut seed = 1_000_003u64.wrapping_mul(index as u64 + 1);
+    loop {
+        seed += 1;
+        let mut rng = SplitMix64::new(seed);
+        let Some((na, pa)) = suite_sizes(&mut rng, np, m, l) else {
+            continue;
+        };
+        let mut plants = vec![];
+        for (&n, &p) in na.iter().zip(&pa) {
+            let a = DMatrix::from_fn(n, n, |_, _| rng.normal() / (n as f64).sqrt())
+                - DMatrix::identity(n, n) * 0.3;
+            let b = DMatrix::from_fn(n, m, |_, _| rng.normal());
+            let c = DMatrix::from_fn(p, n, |_, _| rng.normal());
+            match Plant::new(a, b, c, None, None, KnownInput::Zero) {
+                Ok(pl) => plants.push(pl),
+                Err(_) => break,
+            }
+        }
+        if plants.len() != np {
+            continue;
+        }
+        let Ok(sys) = MultiPlant::new(plants, DMatrix::identity(m, m)) else {
+            continue;
+        };
+        if sys.observability_index != l {
+            continue;
+        }
+        let sv = crate::linalg::singular_values(&sys.h);
+        if sv[sv.len() - 1] <= 1e-4 * sv[0] {
+            continue;
+        }
+        let mut x0 = DVector::zeros(sys.n());
+        for (a, &n) in na.iter().enumerate() {
+            let o: usize = na[..a].iter().sum();
+            let dir = DVector::from_fn(n, |_, _| rng.normal());
+            let r = mu * (0.3 + 0.7 * rng.uniform());
+            x0.rows_mut(o, n).copy_from(&(dir.normalize() * r));
+        }
+        let Ok(des) = crate::minmax_lq(&sys, &x0, horizon, &Default::default()) else {
+            continue;
+        };
+        let (nn, mm) = (sys.n(), sys.m());
+        let kmax = (0..des.schedule.rows())
+            .map(|i| {
+                let r = des.schedule.row(i);
+                r[..mm * nn].iter().map(|v| v * v).sum::<f64>().sqrt()
+            })
+            .fold(0.0, f64::max);
+        if !(kmax <= 30.0) {
+            continue;
+        }
+        let amp = q / (m as f64).sqrt();
+        let gamma = crate::simulate::Gamma::Random {
+            amplitude: crate::simulate::Amplitude::Scalar(amp),
+            seed,
+            interval: 0.2,
+            smooth: true,
+        };
+        return (
+            SuiteCase {
+                index,
+                seed,
+                system: sys,
+                x0,
+                mu,
+                q,
+                gamma,
+            },
+            des,
+        );
+    }
+}

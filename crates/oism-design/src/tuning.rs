@@ -285,11 +285,13 @@ pub enum BoundKind {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum InjectionKind {
-    /// [`InjectionKind::Differentiator`] when l ≥ 2 in sliding-compensated coordinates,
-    /// [`InjectionKind::UnitVector`] otherwise (the measured best of docs/observer.md; the
-    /// differentiator needs the switching-free output of the sliding-compensated coordinates).
+    /// [`InjectionKind::FiniteTime`] in sliding-compensated coordinates (every l),
+    /// [`InjectionKind::UnitVector`] in the paper's (the measured best of docs/observer.md).
     #[default]
     Auto,
+    /// The finite-time estimate from a window of outputs with the exact sampled error model
+    /// (see [`oism_core::finite_time`]).
+    FiniteTime,
     /// The paper's unit vector with a low-pass filter.
     UnitVector,
     /// Super-twisting.
@@ -352,6 +354,12 @@ pub struct ControllerSpec {
     pub lipschitz: Option<Profile>,
     /// Divergence threshold (default [`oism_core::DEFAULT_DIVERGENCE_LIMIT`]).
     pub divergence_limit: Option<f64>,
+    /// The designed convergence time t_c of the finite-time observer (default: chosen from T, dt
+    /// and `noise`, see [`choose_window`]).
+    pub t_c: Option<f64>,
+    /// The standard deviation of white noise on each output sample that t_c is designed for
+    /// (default 0: only the model's rounding).
+    pub noise: f64,
 }
 
 impl ControllerSpec {
@@ -383,6 +391,8 @@ impl ControllerSpec {
             st_lambda: None,
             lipschitz: None,
             divergence_limit: None,
+            t_c: None,
+            noise: 0.0,
         }
     }
 
@@ -431,6 +441,18 @@ impl ControllerSpec {
                         lambda: gains.st_lambda.clone(),
                     },
                     InjectionKind::Auto => unreachable!("resolved by tune"),
+                    InjectionKind::FiniteTime => Injection::FiniteTime {
+                        windows: gains
+                            .windows
+                            .iter()
+                            .map(|w| oism_core::finite_time::Window {
+                                window: w.window,
+                                spacing: w.spacing,
+                                floor: w.floor,
+                            })
+                            .collect(),
+                        bound: gains.b.clone(),
+                    },
                     InjectionKind::Differentiator => Injection::Differentiator {
                         lipschitz: gains.lipschitz.clone(),
                         lambda: vec![],
@@ -536,6 +558,60 @@ pub struct Gains {
     pub observability_index: usize,
     /// Names of the overridden values.
     pub overridden: Vec<String>,
+    /// b(t) ≥ |x − x̃(t)|: the a-priori bound on the Luenberger error (the finite-time
+    /// observer projects `x̂ − x̃` onto it, so `|x − x̂| ≤ 2 b(t)`).
+    pub b: Profile,
+    /// The designed convergence time t_c (s): `x̂` is the finite-time estimate from t_c on (0
+    /// for the other injections, which design none).
+    pub t_c: f64,
+    /// How t_c was chosen.
+    pub t_c_rule: String,
+    /// K_w = t_c/dt (samples), the finite-time observer's window.
+    pub window: usize,
+    /// Δ: samples between the window's points.
+    pub window_spacing: usize,
+    /// S: the window's points.
+    pub window_points: usize,
+    /// The output noise σ that t_c is designed for.
+    pub noise: f64,
+    /// RMS error of the estimate at t_c per unit output noise (‖N‖_F).
+    pub window_noise_gain: f64,
+    /// σ_min/σ_max of the window's output map.
+    pub window_conditioning: f64,
+    /// The predicted error of the estimate at t_c: `√(σ² + σ_f²)·‖N‖_F` with the rounding
+    /// floor σ_f (see [`choose_window`]).
+    pub predicted_error: f64,
+    /// The error the choice of t_c aims at (1e-3 μ).
+    pub target_error: f64,
+    /// Whether the predicted error meets the target.
+    pub t_c_meets_target: bool,
+    /// Every window of the finite-time observer, shortest first (the last ends at t_c).
+    pub windows: Vec<WindowReport>,
+    /// Taylor order of the observer's exact update.
+    pub taylor_order: usize,
+}
+
+/// One window of the finite-time observer as chosen.
+#[derive(Clone, Debug, Serialize)]
+pub struct WindowReport {
+    /// The time its estimate is used from (s).
+    pub t: f64,
+    /// K (samples).
+    pub window: usize,
+    /// Δ (samples).
+    pub spacing: usize,
+    /// S.
+    pub points: usize,
+    /// ‖N‖_F.
+    pub noise_gain: f64,
+    /// σ_min/σ_max of Ψ.
+    pub conditioning: f64,
+    /// Predicted error of its estimate.
+    pub predicted_error: f64,
+    /// Singular values of its output map below this are dropped.
+    pub floor: f64,
+    /// Directions of the state it determines (n̄: all).
+    pub rank: usize,
 }
 
 fn norm2(m: &DMatrix<f64>) -> f64 {
@@ -617,12 +693,25 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     let (n, p, l) = (sys.n(), sys.p(), sys.observability_index);
     spec.q.validate()?;
     let injection = match spec.injection {
-        InjectionKind::Auto if l >= 2 && spec.coordinates == Coordinates::SlidingCompensated => {
-            InjectionKind::Differentiator
+        InjectionKind::Auto if spec.coordinates == Coordinates::SlidingCompensated => {
+            InjectionKind::FiniteTime
         }
         InjectionKind::Auto => InjectionKind::UnitVector,
         k => k,
     };
+    if injection == InjectionKind::FiniteTime && spec.coordinates != Coordinates::SlidingCompensated
+    {
+        return Err(Error::value(
+            "coordinates",
+            "the finite-time observer needs sliding-compensated coordinates",
+        ));
+    }
+    if !(spec.noise.is_finite() && spec.noise >= 0.0) {
+        return Err(Error::value(
+            "noise",
+            format!("{} must be finite and >= 0", spec.noise),
+        ));
+    }
     for (name, v) in [
         ("mu", spec.mu),
         ("eps_s", spec.eps_s),
@@ -768,6 +857,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         mats.push(c * &pw * &ahat);
     }
     mats.push(pa.clone());
+    mats.push(DMatrix::identity(n, n));
     let bounds: Vec<Vec<f64>> = match spec.bound {
         BoundKind::Lyapunov => mats
             .iter()
@@ -784,6 +874,33 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     let b_catk = &bounds[1..=l];
     let b_catk_ahat = &bounds[l + 1..=2 * l];
     let b_lip = &bounds[2 * l + 1];
+    let b_r = &bounds[2 * l + 2];
+    let b = Profile::Table(Table::new(0.0, h, 1, b_r.clone())?);
+    // The finite-time window (its estimate is used from t_c on).
+    let ft = if injection == InjectionKind::FiniteTime {
+        Some(choose_window(
+            sys, &l_gain, spec, horizon, &b, r0, l, &mut overridden,
+        )?)
+    } else {
+        None
+    };
+    // |GCA (x − x̂(t))| ≤ e_gca(t): before the first window x̂ = x̃ and the envelope b_GCA holds;
+    // after window i, the projection gives b_GCA + |GCA|·b, and the estimate's design gives
+    // ESTIMATE_MARGIN·|GCA|·e_i·G (e_i its predicted error, G the peak of ‖e^{Âτ}‖ over one
+    // window, which is as long as an estimate ages): the smaller of the two.
+    let peak = ft.as_ref().map_or(1.0, |w| window_peak(&ahat, w.t_c));
+    let e_gca = |t: f64, i: usize| -> f64 {
+        let Some(w) = &ft else { return b_gca[i] };
+        match w.all.iter().rev().find(|r| r.t <= t + 1e-12 * horizon) {
+            None => b_gca[i],
+            // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error.
+            Some(r) => (b_gca[i] + gca_norm * b_r[i]).min(
+                gca_norm
+                    * peak
+                    * (ESTIMATE_MARGIN * r.predicted_error + if r.rank < n { r0 } else { 0.0 }),
+            ),
+        }
+    };
     // A profile from samples on the grid: Exp if it is one (Lyapunov, constant q), a constant
     // (its value at 0, the largest) for constant gains, a table otherwise.
     let profile = |vals: &[f64], exp: Option<(f64, f64)>| -> Result<Profile> {
@@ -801,14 +918,31 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     };
     // β(t) = (1 + β_margin)(q(t) + b_GCA(t)) + ε_s. Always time varying unless overridden (the
     // paper's constant β is `time_varying_gains = false`: its largest value).
+    // With the finite-time observer, from t_c on |GCA(x − x̂)| ≤ |GCA r| + |GCA|·b (the
+    // projection): the added term starts one grid step early so that interpolation covers t_c.
     let beta_vals: Vec<f64> = (0..=ng)
-        .map(|i| bm * (spec.q.eval(i as f64 * h) + b_gca[i]) + spec.eps_s)
+        .map(|i| {
+            let t = i as f64 * h;
+            // The worst of the neighbouring grid points, so that interpolation covers a switch.
+            let e = [t - h, t, t + h]
+                .iter()
+                .map(|&s| e_gca(s.max(0.0), i))
+                .fold(0.0, f64::max);
+            bm * (spec.q.eval(t) + e) + spec.eps_s
+        })
         .collect();
     let beta = match &spec.beta {
         Some(b) => {
             b.validate("beta")?;
             overridden.push("beta".into());
             b.clone()
+        }
+        None if ft.is_some() => {
+            if spec.time_varying_gains {
+                Profile::Table(Table::new(0.0, h, 1, beta_vals.clone())?)
+            } else {
+                Profile::Constant(beta_vals.iter().copied().fold(0.0, f64::max))
+            }
         }
         None => profile(
             &beta_vals,
@@ -947,9 +1081,262 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         injection,
         filter_order: spec.filter_order,
         lag_compensation: spec.lag_compensation,
-        h_pinv_norm: norm2(&sys.h_pinv),
+        h_pinv_norm: match injection {
+            // The differentiator inverts the (Â, C) stack, the hierarchy the (Ã, C) one.
+            InjectionKind::Differentiator => {
+                let mut hh = DMatrix::zeros((l + 1) * p, n);
+                let mut blk = c.clone();
+                for k in 0..=l {
+                    hh.rows_mut(k * p, p).copy_from(&blk);
+                    blk = &blk * &ahat;
+                }
+                norm2(&crate::linalg::pinv(&hh))
+            }
+            _ => norm2(&sys.h_pinv),
+        },
         observability_index: l,
         overridden,
+        b,
+        t_c: ft.as_ref().map_or(0.0, |w| w.t_c),
+        t_c_rule: ft
+            .as_ref()
+            .map_or_else(|| "none (not the finite-time observer)".into(), |w| w.rule.clone()),
+        window: ft.as_ref().map_or(0, |w| w.window),
+        window_spacing: ft.as_ref().map_or(0, |w| w.spacing),
+        window_points: ft.as_ref().map_or(0, |w| w.points),
+        noise: spec.noise,
+        window_noise_gain: ft.as_ref().map_or(0.0, |w| w.noise_gain),
+        window_conditioning: ft.as_ref().map_or(0.0, |w| w.conditioning),
+        predicted_error: ft.as_ref().map_or(0.0, |w| w.predicted),
+        target_error: ft.as_ref().map_or(0.0, |w| w.target),
+        t_c_meets_target: ft.as_ref().is_none_or(|w| w.meets),
+        windows: ft.as_ref().map_or_else(Vec::new, |w| w.all.clone()),
+        taylor_order: ft.as_ref().map_or(0, |w| w.taylor),
+    })
+}
+
+/// The chosen window of the finite-time observer.
+#[derive(Clone, Debug)]
+pub struct Window {
+    /// t_c = K_w dt.
+    pub t_c: f64,
+    /// K_w.
+    pub window: usize,
+    /// Δ.
+    pub spacing: usize,
+    /// S.
+    pub points: usize,
+    /// ‖N‖_F.
+    pub noise_gain: f64,
+    /// σ_min/σ_max of Ψ.
+    pub conditioning: f64,
+    /// Predicted error at t_c.
+    pub predicted: f64,
+    /// Target error.
+    pub target: f64,
+    /// predicted ≤ target.
+    pub meets: bool,
+    /// How it was chosen.
+    pub rule: String,
+    /// Every window (the earlier, shorter ones improve on the prior before t_c), shortest first.
+    pub all: Vec<WindowReport>,
+    /// Taylor order of the exact update.
+    pub taylor: usize,
+}
+
+/// The factor on a window's predicted (RMS) error in the bound that β covers after it.
+pub const ESTIMATE_MARGIN: f64 = 10.0;
+
+/// `max_{0 ≤ τ ≤ t} ‖e^{Â τ}‖₂` (on 50 steps, times `e^{‖Â‖ h}` between them).
+fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
+    let h = t / 50.0;
+    let scale = crate::linalg::safe_norm(ahat) * h;
+    if !(scale.is_finite() && scale < 700.0) {
+        return f64::INFINITY;
+    }
+    let step = (ahat * h).exp();
+    let mut e = DMatrix::<f64>::identity(ahat.nrows(), ahat.nrows());
+    let mut peak = 1.0f64;
+    for _ in 0..50 {
+        e = &e * &step;
+        peak = peak.max(norm2(&e));
+    }
+    peak * (norm2(ahat) * h).exp()
+}
+
+/// Largest number of stored window gains (Σ S·n̄·p̄ numbers, 8 MB).
+pub const WINDOW_STORAGE_MAX: usize = 1 << 20;
+
+/// Relative floor of the window's model error at dt = 1e-4: `σ_f = r0 ‖C‖ · max(MODEL_FLOOR ·
+/// (dt/1e-4)², 1e-14)`. What remains is the curvature of s within a sample (its linear part
+/// is modelled), which accumulates as dt²; measured on the output-feedback suite (the error
+/// of each window's estimate over its noise gain reached 4e-11 at r0‖C‖ ≈ 6, docs/observer.md).
+pub const MODEL_FLOOR: f64 = 3e-12;
+
+/// The windows of the finite-time observer.
+///
+/// The last window ends at t_c: the given `spec.t_c`, or the first of `{0.005, 0.01, 0.02,
+/// 0.05}·T` whose predicted error `√(σ² + σ_f²)·‖N‖_F` (σ: `spec.noise`, σ_f: [`MODEL_FLOOR`])
+/// is at most the target `1e-3 μ`, else the candidate with the smallest predicted error
+/// (flagged as missing the target). Before it, windows of K/2, K/4, … samples (while they have
+/// enough points) whose predicted error is below half the prior's bound b(t) replace the prior
+/// early: the transient before t_c is what the cost pays for. At most 101 points a window and
+/// [`WINDOW_STORAGE_MAX`] stored numbers in all.
+pub fn choose_window(
+    sys: &MultiPlant,
+    l_gain: &DMatrix<f64>,
+    spec: &ControllerSpec,
+    horizon: f64,
+    b: &Profile,
+    r0: f64,
+    l: usize,
+    overridden: &mut Vec<String>,
+) -> Result<Window> {
+    use oism_core::finite_time::{ErrorModel, Window as W};
+    let plant = oism_core::StackedPlant::new(plant_blocks(sys))?;
+    let model = ErrorModel::new(&plant, l_gain, spec.dt)?;
+    let (n, p) = (sys.n(), sys.p());
+    let dt = spec.dt;
+    let floor = r0 * norm2(&sys.c) * (MODEL_FLOOR * (dt / 1e-4).powi(2)).max(1e-14);
+    let sigma = (spec.noise * spec.noise + floor * floor).sqrt();
+    let target = 1e-3 * spec.mu.max(f64::MIN_POSITIVE);
+    let max_points = (WINDOW_STORAGE_MAX / (n * p).max(1)).clamp(2, 101);
+    // Enough points for the outputs to determine the state, with room to average.
+    let min_points = ((2 * n).div_ceil(p) + 1).min(max_points);
+    // Truncation of the early windows: a direction of r is estimated only if noise (σ_eff per
+    // output sample) moves it by less than 20 % of r0 (dropping it leaves up to r0).
+    let early_floor = sigma / (0.2 * r0.max(f64::MIN_POSITIVE));
+    let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
+        let points = (k + 1).min(max_points);
+        let spacing = if k == 0 { 1 } else { k.div_ceil(points - 1).max(1) };
+        let window = spacing * (points - 1);
+        let g = model.window(W {
+            window,
+            spacing,
+            floor,
+        })?;
+        Ok(WindowReport {
+            t: window as f64 * dt,
+            window,
+            spacing,
+            points,
+            noise_gain: g.noise_gain,
+            conditioning: g.conditioning,
+            predicted_error: sigma * g.noise_gain,
+            floor,
+            rank: g.rank,
+        })
+    };
+    let build = |k: usize| -> Result<WindowReport> {
+        let w = build_with(k.max(min_points - 1), 0.0)?;
+        if w.rank < n {
+            return Err(Error::value(
+                "t_c",
+                format!("a window of {} samples does not determine the state", w.window),
+            ));
+        }
+        Ok(w)
+    };
+    let steps = |t: f64| ((t / dt).round() as usize).max(1);
+    let (last, rule) = if let Some(t) = spec.t_c {
+        if !(t.is_finite() && t > 0.0 && t < horizon) {
+            return Err(Error::value(
+                "t_c",
+                format!("{t} must be finite, > 0 and below the horizon {horizon}"),
+            ));
+        }
+        overridden.push("t_c".into());
+        (build(steps(t))?, format!("given ({t} s)"))
+    } else {
+        let mut best: Option<WindowReport> = None;
+        let mut last_err = None;
+        let mut chosen = None;
+        for frac in [0.005, 0.01, 0.02, 0.05] {
+            let k = steps(frac * horizon);
+            if (k as f64) * dt >= horizon {
+                continue;
+            }
+            match build(k) {
+                Ok(w) if w.predicted_error <= target => {
+                    let rule = format!(
+                        "the shortest of {{0.005, 0.01, 0.02, 0.05}}·T whose predicted error {:.2e} <= 1e-3·μ (σ = {:.1e}, l = {l})",
+                        w.predicted_error, spec.noise
+                    );
+                    chosen = Some((w, rule));
+                    break;
+                }
+                Ok(w) => {
+                    if best
+                        .as_ref()
+                        .is_none_or(|b| w.predicted_error < b.predicted_error)
+                    {
+                        best = Some(w);
+                    }
+                }
+                Err(e) => last_err = Some(e),
+            }
+        }
+        match (chosen, best) {
+            (Some(c), _) => c,
+            (None, Some(w)) => {
+                let rule = format!(
+                    "none of {{0.005, 0.01, 0.02, 0.05}}·T meets 1e-3·μ = {:.2e} (σ = {:.1e}, l = {l}); the least predicted error {:.2e} was taken",
+                    target, spec.noise, w.predicted_error
+                );
+                (w, rule)
+            }
+            (None, None) => {
+                return Err(last_err.unwrap_or_else(|| {
+                    Error::value(
+                        "t_c",
+                        format!("the horizon {horizon} is too short for a window of {min_points} points at dt = {dt}"),
+                    )
+                }))
+            }
+        }
+    };
+    if last.t >= horizon {
+        return Err(Error::value(
+            "t_c",
+            format!(
+                "the window ({} s) does not fit in the horizon {horizon}",
+                last.t
+            ),
+        ));
+    }
+    // Earlier windows: 0.7 K, 0.49 K, …, 1 and y(0) alone (truncated where they cannot resolve a
+    // direction), kept when clearly better than the prior's bound.
+    let mut all = vec![last.clone()];
+    let mut stored = last.points * n * p;
+    let mut k = last.window * 7 / 10;
+    loop {
+        if let Ok(w) = build_with(k, early_floor) {
+            stored += w.points * n * p;
+            if w.window < all[0].window
+                && stored <= WINDOW_STORAGE_MAX
+                && w.predicted_error < 0.5 * b.eval(w.t)
+            {
+                all.insert(0, w);
+            }
+        }
+        if k == 0 {
+            break;
+        }
+        k = if k <= 2 { k - 1 } else { k * 7 / 10 };
+    }
+    Ok(Window {
+        t_c: last.t,
+        window: last.window,
+        spacing: last.spacing,
+        points: last.points,
+        noise_gain: last.noise_gain,
+        conditioning: last.conditioning,
+        predicted: last.predicted_error,
+        target,
+        meets: last.predicted_error <= target,
+        rule,
+        all,
+        taylor: model.taylor_order(),
     })
 }
 

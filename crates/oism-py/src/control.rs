@@ -51,6 +51,8 @@ pub const GAIN_KEYS: &[&str] = &[
     "st_lambda",
     "lipschitz",
     "divergence_limit",
+    "t_c",
+    "noise",
 ];
 
 /// A gain profile from its JSON form: a number (constant), `{"c0", "c1", "rate"}`
@@ -411,8 +413,15 @@ pub fn tuning(
                 spec.injection = match string(
                     v,
                     name,
-                    &["auto", "unit_vector", "super_twisting", "differentiator"],
+                    &[
+                        "auto",
+                        "finite_time",
+                        "unit_vector",
+                        "super_twisting",
+                        "differentiator",
+                    ],
                 )? {
+                    "finite_time" => InjectionKind::FiniteTime,
                     "unit_vector" => InjectionKind::UnitVector,
                     "super_twisting" => InjectionKind::SuperTwisting,
                     "differentiator" => InjectionKind::Differentiator,
@@ -439,6 +448,20 @@ pub fn tuning(
             "m_margin" => spec.m_margin = number(v, name)?,
             "m_floor" => spec.m_floor = number(v, name)?,
             "kappa" => spec.kappa = Some(number(v, name)?),
+            "t_c" => {
+                let t = number(v, name)?;
+                if !(t.is_finite() && t > 0.0) {
+                    return Err(Error::value(name, format!("must be finite and > 0, got {t}")));
+                }
+                spec.t_c = Some(t);
+            }
+            "noise" => {
+                let s = number(v, name)?;
+                if !(s.is_finite() && s >= 0.0) {
+                    return Err(Error::value(name, format!("must be finite and >= 0, got {s}")));
+                }
+                spec.noise = s;
+            }
             "eta" => spec.eta = Some(number(v, name)?),
             "divergence_limit" => {
                 let d = number(v, name)?;

@@ -113,6 +113,25 @@ fn summary_dict<'py>(py: Python<'py>, s: &Summary, diverged: bool) -> PyResult<B
     d.set_item("cost_rel_error", opt_vec(py, &s.cost_rel_error)?)?;
     d.set_item("worst_cost_rel_error", s.worst_cost_rel_error)?;
     d.set_item("diverged", diverged)?;
+    d.set_item("t_c", s.t_c)?;
+    d.set_item("t_c_designed", s.t_c_designed)?;
+    d.set_item("converged_error", s.converged_error)?;
+    d.set_item("initial_error", s.initial_error)?;
+    d.set_item("prior_error", s.prior_error)?;
+    d.set_item("max_error_over_bound", s.max_error_over_bound)?;
+    d.set_item("min_sliding_margin", s.min_sliding_margin)?;
+    d.set_item("max_gamma", s.max_gamma)?;
+    let checks = pyo3::types::PyList::empty(py);
+    for c in &s.checks {
+        let e = PyDict::new(py);
+        e.set_item("name", &c.name)?;
+        e.set_item("passed", c.passed)?;
+        e.set_item("value", c.value)?;
+        e.set_item("threshold", c.threshold)?;
+        e.set_item("detail", &c.detail)?;
+        checks.append(e)?;
+    }
+    d.set_item("checks", checks)?;
     Ok(d)
 }
 
@@ -440,7 +459,7 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// `T < dt`, more than 1e9 samples, or a recording of more than 2^29 floats (raise
 /// `record_every`); see docs/errors.md.
 #[pyfunction]
-#[pyo3(signature = (ctrl, x0, gamma = None, T = None, full_state = false, record_every = 1, *, settle_time = None, settle_tol = None))]
+#[pyo3(signature = (ctrl, x0, gamma = None, T = None, full_state = false, record_every = 1, *, settle_time = None, settle_tol = None, noise = 0.0, noise_seed = 0))]
 pub fn simulate(
     py: Python<'_>,
     ctrl: &Bound<'_, PyController>,
@@ -451,6 +470,8 @@ pub fn simulate(
     #[pyo3(from_py_with = args::record_every)] record_every: i64,
     #[pyo3(from_py_with = args::opt_settle_time)] settle_time: Option<f64>,
     #[pyo3(from_py_with = args::opt_settle_tol)] settle_tol: Option<f64>,
+    noise: f64,
+    noise_seed: u64,
 ) -> PyResult<PyTrajectory> {
     let c = ctrl.get();
     let n = c.ctrl.n();
@@ -503,6 +524,12 @@ pub fn simulate(
             }
         }
         gamma.validate(c.ctrl.m(), n)?;
+        if !(noise.is_finite() && noise >= 0.0) {
+            return Err(Error::value(
+                "noise",
+                format!("must be finite and >= 0, got {noise}"),
+            ));
+        }
         Ok(SimOptions {
             horizon,
             full_state,
@@ -511,6 +538,13 @@ pub fn simulate(
             costs: c.costs.clone(),
             settle_time,
             settle_tol,
+            noise,
+            noise_seed,
+            promise: Some(oism_design::simulate::Promise {
+                q: c.q_bound,
+                mu: c.mu,
+                x0: c.x0.clone(),
+            }),
         })
     })
     .py_err()?;

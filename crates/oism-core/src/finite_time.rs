@@ -1,0 +1,420 @@
+//! The finite-time estimate of the Luenberger error (the default observer, docs/observer.md).
+//!
+//! In sliding-compensated coordinates (`z = x − B s`, output `y_o = y − C B s`) the Luenberger
+//! error `r = z − z̃` has no unknown input. With `z̃` advanced *exactly* over each sample
+//! (zero-order hold on its input `w = Ã B s + F + L e_y`),
+//!
+//! ```text
+//! z̃_{k+1} = e^{Ã dt} z̃_k + Γ w_k,   Γ = ∫_0^dt e^{Ã s} ds
+//! r_{k+1} = Φ r_k,                   Φ = e^{Ã dt} − Γ L C          (exact, sampled)
+//! e_y(k)  = y_o(k) − C z̃_k = C Φ^k r_0
+//! ```
+//!
+//! so r is a linear function of the output errors over a window of `K_w` samples. At the
+//! points `k_j = j Δ` (j = 0..S−1, `K_w = (S−1) Δ`) the least squares estimate of `r(K_w)` is
+//!
+//! ```text
+//! r̂(K_w) = Φ^{K_w} Ψ⁺ [e_y(k_0); …; e_y(k_{S−1})],   Ψ = [C Φ^{k_0}; …; C Φ^{k_{S−1}}]
+//! ```
+//!
+//! with `Ψ⁺` from an SVD of Ψ itself (square-root form: the Gramian `Ψ'Ψ` squares a condition
+//! number that reaches 1e8 for l = 4). The loop only accumulates `N_j e_y(k_j)` with the
+//! precomputed blocks `N_j` (n̄×p̄): no least squares runs per sample. From `K_w` on,
+//! `r̂_{k+1} = Φ r̂_k` and `x̂ = x̃ + clip(r̂, b(t))`, where `b(t) ≥ |r(t)|` is the a-priori bound:
+//! the projection can only bring x̂ closer to x (`|x − x̂| ≤ |r| + b ≤ 2 b`). Before `K_w`,
+//! `x̂ = x̃` (the prior). Engel & Kreisselmeier (IEEE TAC 47(7), 2002) give the continuous form.
+//!
+//! Φ is built from the loop's own update applied to the unit vectors, so that the model is the
+//! loop's discretisation to rounding. The exact update is applied as `z̃ += dt ψ(Ã dt)(Ã z̃ + w)`, `ψ(X) = Σ_j X^j/(j+1)!`, by Horner
+//! with the structured `Ã` products of [`StackedPlant`], truncated where the next term is below
+//! 2⁻⁶⁰ of the first: per sample `O(q·(Σ n_a² + m n̄))`, never a dense n̄×n̄ product.
+use crate::error::{Error, Result};
+use crate::gains::Profile;
+use crate::model::StackedPlant;
+use crate::num;
+use alloc::{format, vec, vec::Vec};
+use nalgebra::DMatrix;
+
+/// The largest Taylor order of the exact update (‖Ã‖·dt must be small enough for it).
+pub const MAX_TAYLOR_ORDER: usize = 30;
+
+/// One window of the finite-time observer (plain data): its estimate replaces the previous
+/// one at sample `window`, from the outputs at the samples `0, spacing, 2·spacing, …, window`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct Window {
+    /// K: the sample at which the estimate is ready.
+    pub window: usize,
+    /// Δ: samples between two points (K must be a multiple).
+    pub spacing: usize,
+    /// Singular values of Ψ below this are dropped (0: only the rounding tolerance).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub floor: f64,
+}
+
+
+/// The sampled error model `r_{k+1} = Φ r_k` of the loop, built once.
+#[derive(Debug, Clone)]
+pub struct ErrorModel {
+    phi: DMatrix<f64>,
+    c: DMatrix<f64>,
+    taylor: usize,
+    /// `J = ∫_0^dt e^{Ã(dt−τ)} (τ/dt) dτ · Ã B` (n̄×m): the effect on z of s moving linearly
+    /// from s_k to s_{k+1} within the sample, which the held `Ã B s_k` leaves out.
+    hold: DMatrix<f64>,
+}
+
+/// The gains of one window.
+#[derive(Debug, Clone)]
+pub struct WindowGains {
+    /// The window.
+    pub spec: Window,
+    /// N_j, n̄×p̄ row-major each, j = 0..S−1.
+    blocks: Vec<Vec<f64>>,
+    /// ‖[N_0 … N_{S−1}]‖_F: the RMS error of r̂(K) per unit of white output noise.
+    pub noise_gain: f64,
+    /// σ_min/σ_max of Ψ.
+    pub conditioning: f64,
+    /// Directions of r kept (n̄ when the window determines the whole state).
+    pub rank: usize,
+}
+
+impl WindowGains {
+    /// The number of points S.
+    pub fn points(&self) -> usize {
+        self.blocks.len()
+    }
+}
+
+/// Taylor order q with `a^{q+1}/(q+1)! ≤ 2⁻⁶⁰` for `a = ‖Ã‖_F dt`.
+fn taylor_order(a: f64) -> Option<usize> {
+    let mut term = 1.0;
+    for q in 1..=MAX_TAYLOR_ORDER {
+        term *= a / (q + 1) as f64;
+        if term <= 8.7e-19 {
+            return Some(q);
+        }
+    }
+    None
+}
+
+/// `M^k` by binary powering.
+fn power(m: &DMatrix<f64>, mut k: usize) -> DMatrix<f64> {
+    let n = m.nrows();
+    let mut out = DMatrix::identity(n, n);
+    let mut base = m.clone();
+    while k > 0 {
+        if k & 1 == 1 {
+            out = &out * &base;
+        }
+        k >>= 1;
+        if k > 0 {
+            base = &base * &base;
+        }
+    }
+    out
+}
+
+const NAME: &str = "observer.injection";
+
+impl ErrorModel {
+    /// Φ and J for a plant, a Luenberger gain `L` (n̄×p̄) and a sample time.
+    pub fn new(plant: &StackedPlant, l_gain: &DMatrix<f64>, dt: f64) -> Result<Self> {
+        let n = plant.n();
+        let at = plant.a_tilde_dense();
+        let taylor = taylor_order(at.norm() * dt).ok_or_else(|| {
+            Error::value(
+                "dt",
+                format!(
+                    "‖Ã‖·dt = {:.3e} is too large for the exact update of the finite-time observer",
+                    at.norm() * dt
+                ),
+            )
+        })?;
+        // Φ column by column from the loop's own update (so that the model is the loop's
+        // discretisation to rounding): Φ e_i = zoh(e_i, w = −L C e_i).
+        let c = plant.c_dense();
+        let lc = l_gain * &c;
+        let mut phi = DMatrix::zeros(n, n);
+        let mut scratch = ZohScratch::new(n, plant.m());
+        let mut x = vec![0.0; n];
+        let mut w = vec![0.0; n];
+        for i in 0..n {
+            x.iter_mut().for_each(|v| *v = 0.0);
+            x[i] = 1.0;
+            for (r, wr) in w.iter_mut().enumerate() {
+                *wr = -lc[(r, i)];
+            }
+            zoh_advance(plant, taylor, dt, &mut x, &w, &mut scratch);
+            phi.column_mut(i).copy_from_slice(&x);
+        }
+        if !num::all_finite(&phi) {
+            return Err(Error::value(NAME, "the sampled error transition Φ is not finite"));
+        }
+        // J = dt Σ_j (Ã dt)^j / (j+2)! · Ã B, column by column with the structured products.
+        let atb = plant.a_tilde_b();
+        let mut hold = DMatrix::zeros(n, plant.m());
+        let mut term = vec![0.0; n];
+        let mut next = vec![0.0; n];
+        let mut sm = vec![0.0; plant.m()];
+        for col in 0..plant.m() {
+            for r in 0..n {
+                term[r] = 0.5 * dt * atb[(r, col)];
+            }
+            for j in 0..=taylor {
+                for r in 0..n {
+                    hold[(r, col)] += term[r];
+                }
+                plant.a_tilde_into(&term, &mut next, &mut sm);
+                let c = dt / (j + 3) as f64;
+                for r in 0..n {
+                    term[r] = c * next[r];
+                }
+            }
+        }
+        Ok(ErrorModel {
+            phi,
+            c,
+            taylor,
+            hold,
+        })
+    }
+
+    /// The Taylor order of the exact update.
+    pub fn taylor_order(&self) -> usize {
+        self.taylor
+    }
+
+    /// Φ (n̄×n̄).
+    pub fn phi(&self) -> &DMatrix<f64> {
+        &self.phi
+    }
+
+    /// The gains of one window: `N = Φ^K Ψ⁺` with `Ψ⁺` from the SVD of Ψ. Singular values
+    /// below `w.floor` are dropped (truncated SVD): those directions of r are left at the prior's
+    /// value instead of amplifying noise by more than `1/floor`. A window of 0 samples uses
+    /// y(0) alone.
+    pub fn window(&self, w: Window) -> Result<WindowGains> {
+        let Window {
+            window,
+            spacing,
+            floor,
+        } = w;
+        if spacing == 0 || (window > 0 && window % spacing != 0) {
+            return Err(Error::value(
+                NAME,
+                format!("window = {window} samples must be a positive multiple of spacing = {spacing} >= 1"),
+            ));
+        }
+        let (p, n) = self.c.shape();
+        let points = window / spacing + 1;
+        let step = power(&self.phi, spacing);
+        let mut psi = DMatrix::zeros(points * p, n);
+        let mut blk = self.c.clone();
+        for j in 0..points {
+            psi.rows_mut(j * p, p).copy_from(&blk);
+            blk = &blk * &step;
+        }
+        let Some(svd) = num::svd(&psi, true, true) else {
+            return Err(Error::value(NAME, "the SVD of the window's output map failed"));
+        };
+        let smax = svd.singular_values.max();
+        let smin = svd.singular_values.min();
+        let tol = (f64::EPSILON * (points * p) as f64 * smax).max(floor);
+        let rank = svd.singular_values.iter().filter(|&&v| v > tol).count();
+        if rank == 0 {
+            return Err(Error::value(
+                NAME,
+                format!(
+                    "the outputs over a window of {window} samples do not determine the state (σ_min/σ_max = {:.3e}): lengthen the window",
+                    smin / smax
+                ),
+            ));
+        }
+        let pinv = svd
+            .pseudo_inverse(tol)
+            .map_err(|_| Error::value(NAME, "pseudo-inverse of the window's output map failed"))?;
+        let nmat = power(&self.phi, window) * pinv;
+        if !num::all_finite(&nmat) {
+            return Err(Error::value(NAME, "the window's estimator gains are not finite"));
+        }
+        Ok(WindowGains {
+            spec: w,
+            blocks: (0..points)
+                .map(|j| num::row_major(&nmat.columns(j * p, p).into_owned()))
+                .collect(),
+            noise_gain: nmat.norm(),
+            conditioning: smin / smax,
+            rank,
+        })
+    }
+}
+
+/// The finite-time estimator derived from the configuration (built once).
+#[derive(Debug, Clone)]
+pub struct FiniteTime {
+    /// The windows, shortest first; the last one's K is t_c/dt.
+    windows: Vec<WindowGains>,
+    /// Taylor order q of the exact update.
+    pub(crate) taylor: usize,
+    /// The a-priori bound b(t) ≥ |x − x̃|.
+    pub(crate) bound: Profile,
+    p: usize,
+    hold: num::DenseOp,
+}
+
+impl FiniteTime {
+    /// Derives Φ, every window's blocks `N_j` and the Taylor order for a plant, a Luenberger
+    /// gain `L` (n̄×p̄) and a sample time. The windows must lengthen strictly.
+    pub fn new(
+        plant: &StackedPlant,
+        l_gain: &DMatrix<f64>,
+        dt: f64,
+        windows: &[Window],
+        bound: Profile,
+    ) -> Result<Self> {
+        bound.validate("observer.injection.bound")?;
+        if windows.is_empty() {
+            return Err(Error::value(NAME, "needs at least one window"));
+        }
+        if windows.windows(2).any(|w| w[1].window <= w[0].window) {
+            return Err(Error::value(NAME, "the windows must lengthen strictly"));
+        }
+        if windows.iter().any(|w| !(w.floor.is_finite() && w.floor >= 0.0)) {
+            return Err(Error::value(NAME, "a window's floor must be finite and >= 0"));
+        }
+        if windows.last().is_some_and(|w| w.window == 0) {
+            return Err(Error::value(NAME, "the last window needs at least one sample"));
+        }
+        let model = ErrorModel::new(plant, l_gain, dt)?;
+        let windows = windows
+            .iter()
+            .map(|w| model.window(*w))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(FiniteTime {
+            windows,
+            taylor: model.taylor,
+            bound,
+            p: plant.p(),
+            hold: num::DenseOp::new(&model.hold),
+        })
+    }
+
+    /// K of the last window: the estimate is final from this sample on.
+    pub fn window(&self) -> usize {
+        self.windows.last().map_or(0, |w| w.spec.window)
+    }
+    /// The windows, shortest first.
+    pub fn windows(&self) -> &[WindowGains] {
+        &self.windows
+    }
+    /// The Taylor order of the exact update.
+    pub fn taylor_order(&self) -> usize {
+        self.taylor
+    }
+    /// The a-priori bound b(t) the estimate is projected onto.
+    pub fn bound(&self) -> &Profile {
+        &self.bound
+    }
+    /// Stored numbers of the windows' gains.
+    pub fn stored(&self) -> usize {
+        self.windows
+            .iter()
+            .flat_map(|w| w.blocks.iter())
+            .map(|b| b.len())
+            .sum()
+    }
+
+    /// `x̃ += J (s_{k} − s_{k−1})`: the intra-sample motion of s over the last sample.
+    #[inline]
+    pub(crate) fn hold_correction(&self, ds: &[f64], x_tilde: &mut [f64]) {
+        self.hold.apply_acc(1.0, ds, x_tilde);
+    }
+
+    /// At sample k: `acc_i += N_j e_y` for every window i with a point at k. A window that
+    /// completes at k writes its estimate to `rhat` (true is returned). The last window repeats
+    /// with its own period from then on (the model is time-invariant, so the same gains estimate
+    /// r at the end of every later window): the estimate never ages by more than one window.
+    #[inline]
+    pub(crate) fn accumulate(&self, k: usize, ey: &[f64], acc: &mut [f64], rhat: &mut [f64]) -> bool {
+        let nw = self.windows.len();
+        let n = rhat.len();
+        let ey = &ey[..self.p];
+        let mut done = false;
+        for (i, w) in self.windows.iter().enumerate() {
+            let (kw, d) = (w.spec.window, w.spec.spacing);
+            let a = &mut acc[i * n..(i + 1) * n];
+            let local = if i + 1 == nw && kw > 0 {
+                k % kw
+            } else if k <= kw {
+                k
+            } else {
+                continue;
+            };
+            if local % d != 0 {
+                continue;
+            }
+            if local == 0 && k > 0 {
+                // The end of a period of the last window: finish it, then start the next.
+                num::mat_vec_acc(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
+                rhat.copy_from_slice(a);
+                a.iter_mut().for_each(|v| *v = 0.0);
+                done = true;
+            }
+            num::mat_vec_acc(1.0, &w.blocks[local / d], ey, a);
+            if local == kw {
+                rhat.copy_from_slice(a);
+                done = true;
+            }
+        }
+        done
+    }
+}
+
+/// Work space of the exact update: three n̄ vectors and one m vector.
+#[derive(Debug, Clone)]
+pub(crate) struct ZohScratch {
+    v: Vec<f64>,
+    acc: Vec<f64>,
+    prod: Vec<f64>,
+    m: Vec<f64>,
+}
+
+impl ZohScratch {
+    pub(crate) fn new(n: usize, m: usize) -> Self {
+        ZohScratch {
+            v: vec![0.0; n],
+            acc: vec![0.0; n],
+            prod: vec![0.0; n],
+            m: vec![0.0; m],
+        }
+    }
+}
+
+/// `x ← e^{Ã dt} x + Γ w` (w held over the sample), as `x += dt ψ(Ã dt)(Ã x + w)` by Horner:
+/// `acc = v; acc = v + dt/(j+1) Ã acc` for j = q..1, with `v = Ã x + w`. Allocation-free.
+#[inline]
+pub(crate) fn zoh_advance(
+    plant: &StackedPlant,
+    q: usize,
+    dt: f64,
+    x: &mut [f64],
+    w: &[f64],
+    s: &mut ZohScratch,
+) {
+    plant.a_tilde_into(x, &mut s.v, &mut s.m);
+    for (v, wi) in s.v.iter_mut().zip(w) {
+        *v += wi;
+    }
+    s.acc.copy_from_slice(&s.v);
+    for j in (1..=q).rev() {
+        let c = dt / (j + 1) as f64;
+        plant.a_tilde_into(&s.acc, &mut s.prod, &mut s.m);
+        for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
+            *a = v + c * pr;
+        }
+    }
+    for (xi, a) in x.iter_mut().zip(&s.acc) {
+        *xi += dt * a;
+    }
+}
