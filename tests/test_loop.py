@@ -75,8 +75,13 @@ def test_controller_attributes_and_gains(ctrl: oism.Controller, des: oism.MinMax
     assert isinstance(g["l_gain"], np.ndarray) and g["l_gain"].shape == (9, 6)
     np.testing.assert_array_equal(g["l_gain"], ctrl.L)
     assert isinstance(g["observer_poles_re"], np.ndarray) and (g["observer_poles_re"] < 0).all()
-    # docs/observer.md defaults for l = 1: unit vector, 2 stages, τ = √dt, envelope bound.
-    assert g["injection"] == "unit_vector" and g["filter_order"] == 2
+    # docs/observer.md defaults: the finite-time observer for every l, t_c ≤ 0.05 T, with the
+    # a-priori bound b(t) it projects onto, and its windows (the last one ends at t_c).
+    assert g["injection"] == "finite_time" and g["filter_order"] == 2
+    assert 0 < g["t_c"] <= 0.05 * 5.0 and g["t_c_meets_target"]
+    assert g["windows"][-1]["t"] == pytest.approx(g["t_c"])
+    assert set(g["b"]) == {"table"}
+    assert all(w["rank"] <= 9 for w in g["windows"]) and g["windows"][-1]["rank"] == 9
     assert g["tau"] == pytest.approx(1e-2) and g["bound"] == "envelope"
     assert g["coordinates"] == "sliding_compensated"
     assert g["r0"] == pytest.approx(np.sqrt(3) * 1.5)

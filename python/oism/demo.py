@@ -259,10 +259,9 @@ def failed_checks(runs: Mapping[str, Mapping[str, Any]]) -> List[str]:
     for name, s in runs.items():
         for c in s.get("checks") or []:
             if c.get("passed") is False:
-                lines.append(
-                    f"{name.replace('_', ' ')}: {c['name']} failed: {c['detail']}: "
-                    f"{c['value']:.4g} against {c['threshold']:.4g}"
-                )
+                v, th = c.get("value"), c.get("threshold")
+                figure = "" if v is None else f": {v:.4g}" + ("" if th is None else f" against {th:.4g}")
+                lines.append(f"{name.replace('_', ' ')}: {c['name']} failed: {c['detail']}{figure}")
     return lines
 
 

@@ -388,8 +388,19 @@ pub struct PlantSim {
 impl PlantSim {
     /// The discretised plants of a controller at its sample time, from the true `x0` (n̄).
     pub fn new(ctrl: &Controller, x0: &[f64]) -> Result<Self> {
-        let plant = ctrl.plant();
+        Self::with_plant(ctrl, ctrl.plant(), x0)
+    }
+
+    /// As [`Self::new`], with true plants that differ from the controller's model (same sizes).
+    pub fn with_plant(ctrl: &Controller, plant: &oism_core::StackedPlant, x0: &[f64]) -> Result<Self> {
         let n = plant.n();
+        if n != ctrl.n() || plant.p() != ctrl.p() || plant.m() != ctrl.m() {
+            return Err(Error::shape(
+                "plant",
+                format!("n̄ = {}, p̄ = {}, m = {}", ctrl.n(), ctrl.p(), ctrl.m()),
+                format!("n̄ = {n}, p̄ = {}, m = {}", plant.p(), plant.m()),
+            ));
+        }
         if x0.len() != n {
             return Err(Error::shape(
                 "x0",
@@ -550,6 +561,8 @@ pub struct SimOptions {
     pub noise_seed: u64,
     /// What the controller was designed for, to check the run against ([`Summary::checks`]).
     pub promise: Option<Promise>,
+    /// The true plants, when they differ from the controller's model (model error studies).
+    pub true_plant: Option<oism_core::StackedPlant>,
 }
 
 /// What a controller promises and under which assumptions (for [`Summary::checks`]).
@@ -570,10 +583,10 @@ pub struct Check {
     pub name: String,
     /// Passed (true), failed (false) or not applicable to this run (None).
     pub passed: Option<bool>,
-    /// The measured figure.
-    pub value: f64,
-    /// The threshold it is held against.
-    pub threshold: f64,
+    /// The measured figure (None when not measured).
+    pub value: Option<f64>,
+    /// The threshold it is held against (None when there is none).
+    pub threshold: Option<f64>,
     /// What was measured, against what.
     pub detail: String,
 }
@@ -598,6 +611,7 @@ impl Default for SimOptions {
             noise: 0.0,
             noise_seed: 0,
             promise: None,
+            true_plant: None,
         }
     }
 }
@@ -819,7 +833,10 @@ pub fn simulate_with(
         crate::linalg::check_shape("costs.r", &w.r, m, m)?;
     }
     let steps = (horizon / dt).round() as usize;
-    let mut sim = PlantSim::new(ctrl, x0_true)?;
+    let mut sim = match &opts.true_plant {
+        Some(tp) => PlantSim::with_plant(ctrl, tp, x0_true)?,
+        None => PlantSim::new(ctrl, x0_true)?,
+    };
     let d_varies = ctrl.config().d.rows() > 1;
     let settle_time = opts.settle_time.unwrap_or(0.5 * horizon);
     let _ = &yo;
@@ -1053,8 +1070,8 @@ fn checks(
     let check = |name: &str, passed: Option<bool>, value: f64, threshold: f64, detail: String| Check {
         name: name.into(),
         passed,
-        value,
-        threshold,
+        value: value.is_finite().then_some(value),
+        threshold: threshold.is_finite().then_some(threshold),
         detail,
     };
     if diverged {

@@ -1204,12 +1204,17 @@ pub fn choose_window(
     // Enough points for the outputs to determine the state, with room to average.
     let min_points = ((2 * n).div_ceil(p) + 1).min(max_points);
     // Truncation of the early windows: a direction of r is estimated only if noise (σ_eff per
-    // output sample) moves it by less than 20 % of r0 (dropping it leaves up to r0).
-    let early_floor = sigma / (0.2 * r0.max(f64::MIN_POSITIVE));
+    // output sample) moves it by less than r0 (dropping it leaves up to r0 there).
+    // The early windows are replaced within one window and projected onto b(t), so they may
+    // trust the model more: a tenth of the floor.
+    let sigma_early = (spec.noise * spec.noise + 0.01 * floor * floor).sqrt();
+    let early_floor = sigma_early / r0.max(f64::MIN_POSITIVE);
     let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
-        let points = (k + 1).min(max_points);
-        let spacing = if k == 0 { 1 } else { k.div_ceil(points - 1).max(1) };
-        let window = spacing * (points - 1);
+        // Δ first (the fewest samples between points that keeps S ≤ max_points), then K
+        // rounded up to a multiple of it: windows of any length, not only multiples of 100.
+        let spacing = if k == 0 { 1 } else { k.div_ceil(max_points - 1).max(1) };
+        let window = spacing * k.div_ceil(spacing);
+        let points = window / spacing + 1;
         let g = model.window(W {
             window,
             spacing,

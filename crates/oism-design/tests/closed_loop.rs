@@ -233,7 +233,7 @@ fn l2_relative_error(dt: f64, horizon: f64) -> f64 {
     let (ctrl, gains) = ControllerSpec::new(Bound::Constant(1.0), 1.0, dt)
         .build(&sys, sched, d, horizon)
         .unwrap();
-    assert_eq!(gains.injection, InjectionKind::Differentiator);
+    assert_eq!(gains.injection, InjectionKind::FiniteTime);
     let tr = simulate_with(&ctrl, x0.as_slice(), &sine(), &opts(horizon, 2.5, 1000)).unwrap();
     assert!(tr.diverged.is_none());
     tr.summary.settled_error / tr.summary.max_state
@@ -243,14 +243,14 @@ fn l2_relative_error(dt: f64, horizon: f64) -> f64 {
 #[test]
 fn l2_random_system_settles() {
     let rel = l2_relative_error(1e-4, 3.0);
-    assert!(rel <= 0.10, "settled error {:.1} % of max|x|", 100.0 * rel);
+    assert!(rel <= 0.01, "settled error {:.1} % of max|x|", 100.0 * rel);
 }
 
 /// The target case: l = 2 at dt = 1e-5, settled error ≤ 10 % of max |x|.
 #[test]
 fn l2_random_system_settles_at_1e5() {
     let rel = l2_relative_error(1e-5, 5.0);
-    assert!(rel <= 0.10, "settled error {:.1} % of max|x|", 100.0 * rel);
+    assert!(rel <= 0.01, "settled error {:.1} % of max|x|", 100.0 * rel);
 }
 
 /// The saved JSON reproduces the controller bit for bit.
@@ -295,11 +295,10 @@ fn save_and_load_round_trip() {
 #[test]
 fn bad_input_is_refused() {
     let sys = testing::paper_example();
-    let ctrl = lqr_controller(
-        &sys,
-        &ControllerSpec::new(Bound::Constant(1.0), 1.5, 1e-4),
-        1.0,
-    );
+    // The unit-vector hierarchy (the filter's τ is checked against dt).
+    let mut spec = ControllerSpec::new(Bound::Constant(1.0), 1.5, 1e-4);
+    spec.injection = InjectionKind::UnitVector;
+    let ctrl = lqr_controller(&sys, &spec, 1.0);
     let cfg = ctrl.config().clone();
     let with = |f: &dyn Fn(&mut oism_core::ControllerConfig)| {
         let mut c = cfg.clone();
