@@ -50,6 +50,21 @@ pub struct Window {
     /// Singular values of Ψ below this are dropped (0: only the rounding tolerance).
     #[cfg_attr(feature = "serde", serde(default))]
     pub floor: f64,
+    /// While its estimate is in use, `|e_y − C r̂|` above this means the data contradict the
+    /// model (model error, noise beyond the design): the estimate is dropped and x̂ falls back
+    /// to the prior x̃ until the next window (∞: never checked).
+    #[cfg_attr(feature = "serde", serde(default = "infinite"))]
+    pub residual_tol: f64,
+    /// The designed bound on its estimate's error. A new estimate farther from the running one
+    /// than the sum of the two bounds contradicts the model: the observer falls back to the
+    /// prior x̃ for the rest of the run (∞: never checked).
+    #[cfg_attr(feature = "serde", serde(default = "infinite"))]
+    pub error_bound: f64,
+}
+
+#[cfg(feature = "serde")]
+fn infinite() -> f64 {
+    f64::INFINITY
 }
 
 
@@ -199,6 +214,7 @@ impl ErrorModel {
             window,
             spacing,
             floor,
+            ..
         } = w;
         if spacing == 0 || (window > 0 && window % spacing != 0) {
             return Err(Error::value(
@@ -280,6 +296,9 @@ impl FiniteTime {
         if windows.windows(2).any(|w| w[1].window <= w[0].window) {
             return Err(Error::value(NAME, "the windows must lengthen strictly"));
         }
+        if windows.iter().any(|w| !(w.residual_tol > 0.0 && w.error_bound > 0.0)) {
+            return Err(Error::value(NAME, "a window's residual_tol must be > 0 (∞: no check)"));
+        }
         if windows.iter().any(|w| !(w.floor.is_finite() && w.floor >= 0.0)) {
             return Err(Error::value(NAME, "a window's floor must be finite and >= 0"));
         }
@@ -312,6 +331,16 @@ impl FiniteTime {
     pub fn taylor_order(&self) -> usize {
         self.taylor
     }
+    /// The residual tolerance of window i.
+    #[inline]
+    pub(crate) fn residual_tol(&self, i: usize) -> f64 {
+        self.windows[i].spec.residual_tol
+    }
+    /// The designed error bound of window i.
+    #[inline]
+    pub(crate) fn error_bound(&self, i: usize) -> f64 {
+        self.windows[i].spec.error_bound
+    }
     /// The a-priori bound b(t) the estimate is projected onto.
     pub fn bound(&self) -> &Profile {
         &self.bound
@@ -336,11 +365,17 @@ impl FiniteTime {
     /// with its own period from then on (the model is time-invariant, so the same gains estimate
     /// r at the end of every later window): the estimate never ages by more than one window.
     #[inline]
-    pub(crate) fn accumulate(&self, k: usize, ey: &[f64], acc: &mut [f64], rhat: &mut [f64]) -> bool {
+    pub(crate) fn accumulate(
+        &self,
+        k: usize,
+        ey: &[f64],
+        acc: &mut [f64],
+        rhat: &mut [f64],
+    ) -> Option<usize> {
         let nw = self.windows.len();
         let n = rhat.len();
         let ey = &ey[..self.p];
-        let mut done = false;
+        let mut done = None;
         for (i, w) in self.windows.iter().enumerate() {
             let (kw, d) = (w.spec.window, w.spec.spacing);
             let a = &mut acc[i * n..(i + 1) * n];
@@ -359,12 +394,12 @@ impl FiniteTime {
                 num::mat_vec_acc(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
                 rhat.copy_from_slice(a);
                 a.iter_mut().for_each(|v| *v = 0.0);
-                done = true;
+                done = Some(i);
             }
             num::mat_vec_acc(1.0, &w.blocks[local / d], ey, a);
             if local == kw {
                 rhat.copy_from_slice(a);
-                done = true;
+                done = Some(i);
             }
         }
         done

@@ -55,6 +55,10 @@ pub struct ControllerConfig {
     pub d: Table,
     /// OISM gain `β(t)`.
     pub beta: Profile,
+    /// `β(t)` while the finite-time observer has dropped an estimate and x̂ is the prior x̃
+    /// (None: `beta`).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub beta_fallback: Option<Profile>,
     /// The observer.
     pub observer: ObserverConfig,
     /// Divergence threshold on the norms of x̂, σ and u.
@@ -115,6 +119,9 @@ impl Controller {
         check_table("schedule", &config.schedule, m * (n + 1))?;
         check_table("d", &config.d, n)?;
         config.beta.validate("beta")?;
+        if let Some(b) = &config.beta_fallback {
+            b.validate("beta_fallback")?;
+        }
         let observer = Observer::new(config.observer.clone(), &plant, config.dt)?;
         if config.divergence_limit.is_nan() || config.divergence_limit <= 0.0 {
             return Err(Error::value(
@@ -315,7 +322,10 @@ impl Controller {
             st.row.as_mut_slice(),
             st.u0.as_mut_slice(),
         );
-        st.beta = self.config.beta.eval(t);
+        st.beta = match &self.config.beta_fallback {
+            Some(b) if st.obs.fallback() => b.eval(t),
+            _ => self.config.beta.eval(t),
+        };
         oism::u1(st.beta, &st.s, &mut st.u1);
         for i in 0..self.m() {
             st.u[i] = st.u0[i] + st.u1[i];

@@ -308,6 +308,11 @@ pub struct ObserverState {
     ft_acc: alloc::vec::Vec<f64>,
     pub(crate) ft_rhat: alloc::vec::Vec<f64>,
     pub(crate) ft_active: bool,
+    /// The window whose estimate is in use, and whether the last estimate was dropped.
+    ft_window: usize,
+    pub(crate) ft_fallback: bool,
+    ft_fallback_at: Option<usize>,
+    ft_new: alloc::vec::Vec<f64>,
     ft_w: alloc::vec::Vec<f64>,
     ft_ey: alloc::vec::Vec<f64>,
     /// s of the previous sample and the difference (finite-time only).
@@ -333,6 +338,16 @@ impl ObserverState {
     /// The finite-time estimate r̂ of `x − x̃` once in use (from sample K_w on), unprojected.
     pub fn finite_time_estimate(&self) -> Option<&[f64]> {
         self.ft_active.then_some(self.ft_rhat.as_slice())
+    }
+    /// True once the finite-time estimates contradicted the data (two estimates farther apart
+    /// than their designed bounds, or an output residual beyond its tolerance): from then on x̂
+    /// is the prior x̃ and the loop's β covers it.
+    pub fn fallback(&self) -> bool {
+        self.ft_fallback
+    }
+    /// The sample at which the observer fell back to the prior, if it did.
+    pub fn fallback_sample(&self) -> Option<usize> {
+        self.ft_fallback_at
     }
     /// Samples advanced.
     pub fn samples(&self) -> usize {
@@ -483,6 +498,10 @@ impl Observer {
             ft_acc: vec![0.0; self.finite.as_ref().map_or(0, |f| n * f.windows().len())],
             ft_rhat: vec![0.0; if self.finite.is_some() { n } else { 0 }],
             ft_active: false,
+            ft_window: 0,
+            ft_fallback: false,
+            ft_fallback_at: None,
+            ft_new: vec![0.0; if self.finite.is_some() { n } else { 0 }],
             ft_w: vec![0.0; if self.finite.is_some() { n } else { 0 }],
             ft_ey: vec![0.0; if self.finite.is_some() { p } else { 0 }],
             ft_s_prev: vec![0.0; if self.finite.is_some() { m } else { 0 }],
@@ -553,8 +572,51 @@ impl Observer {
             .as_mut_slice()
             .copy_from_slice(st.x_tilde.as_slice());
         if let Some(ft) = &self.finite {
-            if ft.accumulate(st.k, st.ey.as_slice(), &mut st.ft_acc, &mut st.ft_rhat) {
-                st.ft_active = true;
+            if let Some(i) = ft.accumulate(st.k, st.ey.as_slice(), &mut st.ft_acc, &mut st.ft_new) {
+                if !st.ft_fallback {
+                    // Two estimates farther apart than their designed bounds allow: the data
+                    // contradict the model, so neither is trusted again.
+                    // Only checked windows (a finite residual tolerance) take part.
+                    let checked = ft.residual_tol(st.ft_window).is_finite()
+                        && ft.residual_tol(i).is_finite();
+                    let consistent = !st.ft_active || !checked || {
+                        let d2: f64 = st
+                            .ft_new
+                            .iter()
+                            .zip(&st.ft_rhat)
+                            .map(|(a, b)| (a - b) * (a - b))
+                            .sum();
+                        num::sqrt(d2) <= ft.error_bound(st.ft_window) + ft.error_bound(i)
+                    };
+                    if consistent {
+                        st.ft_rhat.copy_from_slice(&st.ft_new);
+                        st.ft_active = true;
+                        st.ft_window = i;
+                    } else {
+                        st.ft_active = false;
+                        st.ft_fallback = true;
+                        st.ft_fallback_at = Some(st.k);
+                    }
+                }
+            }
+            if st.ft_active {
+                // The data against the estimate: |e_y − C r̂| beyond the window's tolerance
+                // drops it (x̂ = x̃ until the next window; the loop's β covers the prior then).
+                let tol = ft.residual_tol(st.ft_window);
+                if tol.is_finite() {
+                    plant.c_into(&st.ft_rhat, &mut st.ft_ey);
+                    let res: f64 = st
+                        .ft_ey
+                        .iter()
+                        .zip(st.ey.as_slice())
+                        .map(|(c, e)| (e - c) * (e - c))
+                        .sum::<f64>();
+                    if !(num::sqrt(res) <= tol) {
+                        st.ft_active = false;
+                        st.ft_fallback = true;
+                        st.ft_fallback_at = Some(st.k);
+                    }
+                }
             }
             if st.ft_active {
                 // x̂ = x̃ + clip(r̂, b(t)): never farther from x than the prior's bound allows.

@@ -3,6 +3,7 @@ use oism_design::simulate::{simulate_with, SimOptions};
 use oism_design::tuning::{Bound, ControllerSpec, InjectionKind};
 use oism_design::{testing, CostWeights};
 
+fn sm_fb(tr: &oism_design::simulate::Trajectory) -> Option<f64> { tr.summary.fallback_time }
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let count: usize = args.get(1).map_or(32, |s| s.parse().unwrap());
@@ -14,6 +15,8 @@ fn main() {
         let (case, des) = testing::suite_case(i, horizon);
         let sys = &case.system;
         let mut spec = ControllerSpec::new(Bound::Constant(case.q), case.mu, dt);
+        let noise: f64 = std::env::var("NOISE").map_or(0.0, |v| v.parse().unwrap());
+        spec.noise = noise;
         match variant.as_str() {
             "diff" => spec.injection = InjectionKind::Differentiator,
             "paper" => spec = ControllerSpec::paper(Bound::Constant(case.q), case.mu, dt),
@@ -30,6 +33,8 @@ fn main() {
         let opts = SimOptions {
             horizon: Some(horizon),
             costs: Some(w.clone()),
+            noise,
+            noise_seed: 7,
             ..Default::default()
         };
         let tr = simulate_with(&ctrl, case.x0.as_slice(), &case.gamma, &opts).unwrap();
@@ -65,15 +70,20 @@ fn main() {
                 e_late = e_late.max(en / max_x);
             }
             let g = tr.gamma.row(k).iter().map(|v| v * v).sum::<f64>().sqrt();
-            let margin = beta.eval(t) - g - (&gca * &e).norm();
+            let bu = tr.u1.row(k).iter().map(|v| v * v).sum::<f64>().sqrt();
+            let margin = if k == 0 { beta.eval(t) } else { bu } - g - (&gca * &e).norm();
+            if std::env::var("MARG").is_ok() && margin < 0.0 && k % 50 == 0 {
+                println!("   t {t:.4} beta(u1) {bu:.3e} designed {:.3e} fallback {:.3e} gamma {g:.3e} gca_e {:.3e}", beta.eval(t), ctrl.config().beta_fallback.as_ref().map_or(0.0, |b| b.eval(t)), (&gca * &e).norm());
+            }
             min_margin = min_margin.min(margin);
         }
         let prior = case.x0.norm();
         if std::env::var("WIN").is_ok() {
+            println!("fallback {:?} failed {:?}", sm_fb(&tr), tr.summary.failed_checks().map(|c| c.detail.clone()).collect::<Vec<_>>());
             for w in &gains.windows {
                 let k = w.window;
                 let e: f64 = (0..n).map(|j| (tr.x.row(k)[j] - tr.x_hat.row(k)[j]).powi(2)).sum::<f64>().sqrt();
-                println!("   rank {} window t {:.4} K {} S {} gain {:.2e} pred {:.2e} actual {:.2e} eff.sigma {:.2e} b {:.2e}", w.rank, w.t, k, w.points, w.noise_gain, w.predicted_error, e, e / w.noise_gain, gains.b.eval(w.t));
+                println!("   eb {:.2e} rt {:.2e} rank {} window t {:.4} K {} S {} gain {:.2e} pred {:.2e} actual {:.2e} eff.sigma {:.2e} b {:.2e}", w.error_bound, w.residual_tol, w.rank, w.t, k, w.points, w.noise_gain, w.predicted_error, e, e / w.noise_gain, gains.b.eval(w.t));
             }
         }
         let sm = &tr.summary;

@@ -703,6 +703,9 @@ pub struct Summary {
     pub min_sliding_margin: f64,
     /// max |γ(t)|.
     pub max_gamma: f64,
+    /// When the finite-time observer fell back to the prior x̃ (its estimates contradicted the
+    /// data: model error or noise beyond the design), if it did.
+    pub fallback_time: Option<f64>,
     /// The run against the design's promise: estimate converged by t_c, sliding kept, cost
     /// within 2 % of the design, and the assumptions (|γ| ≤ q, |x_a(0)| ≤ μ, T within the
     /// design's horizon).
@@ -1052,6 +1055,7 @@ pub fn simulate_with(
     sm.max_error_over_bound = max_err_b;
     sm.min_sliding_margin = min_margin;
     sm.max_gamma = max_gamma;
+    sm.fallback_time = st.observer().fallback_sample().map(|k| k as f64 * dt);
     sm.checks = checks(ctrl, &sm, opts, x0_true, horizon, tr.diverged.is_some());
     tr.summary = sm;
     Ok(tr)
@@ -1107,6 +1111,15 @@ fn checks(
                     "no designed t_c: 0.05 T"
                 }
             ),
+        ));
+    }
+    if let Some(t) = sm.fallback_time {
+        out.push(check(
+            "estimate_consistent",
+            Some(false),
+            t,
+            f64::NAN,
+            format!("the finite-time estimates contradicted the data at t = {t:.4} s (model error or noise beyond the design): x̂ fell back to the prior x̃"),
         ));
     }
     let ratio = sm.max_abs_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);

@@ -424,6 +424,7 @@ impl ControllerSpec {
             schedule,
             d,
             beta: gains.beta.clone(),
+            beta_fallback: gains.beta_fallback.clone(),
             observer: ObserverConfig {
                 l_gain: DMatrix::from_row_iterator(
                     sys.n(),
@@ -449,6 +450,8 @@ impl ControllerSpec {
                                 window: w.window,
                                 spacing: w.spacing,
                                 floor: w.floor,
+                                residual_tol: w.residual_tol,
+                                error_bound: w.error_bound,
                             })
                             .collect(),
                         bound: gains.b.clone(),
@@ -587,6 +590,9 @@ pub struct Gains {
     pub t_c_meets_target: bool,
     /// Every window of the finite-time observer, shortest first (the last ends at t_c).
     pub windows: Vec<WindowReport>,
+    /// β(t) after the finite-time observer dropped an estimate (x̂ = x̃): `(1 + β_margin)(q(t)
+    /// + b_GCA(t)) + ε_s`, the prior's bound.
+    pub beta_fallback: Option<Profile>,
     /// Taylor order of the observer's exact update.
     pub taylor_order: usize,
 }
@@ -612,6 +618,12 @@ pub struct WindowReport {
     pub floor: f64,
     /// Directions of the state it determines (n̄: all).
     pub rank: usize,
+    /// Tolerance of the run-time check `|e_y − C r̂|` (∞: none, for truncated windows).
+    pub residual_tol: f64,
+    /// The designed bound on its estimate's error (what β covers): ESTIMATE_MARGIN·e·G, plus
+    /// r0·G for a truncated window; two estimates farther apart than their bounds make the
+    /// observer fall back to the prior.
+    pub error_bound: f64,
 }
 
 fn norm2(m: &DMatrix<f64>) -> f64 {
@@ -888,17 +900,11 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     // after window i, the projection gives b_GCA + |GCA|·b, and the estimate's design gives
     // ESTIMATE_MARGIN·|GCA|·e_i·G (e_i its predicted error, G the peak of ‖e^{Âτ}‖ over one
     // window, which is as long as an estimate ages): the smaller of the two.
-    let peak = ft.as_ref().map_or(1.0, |w| window_peak(&ahat, w.t_c));
     let e_gca = |t: f64, i: usize| -> f64 {
         let Some(w) = &ft else { return b_gca[i] };
         match w.all.iter().rev().find(|r| r.t <= t + 1e-12 * horizon) {
             None => b_gca[i],
-            // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error.
-            Some(r) => (b_gca[i] + gca_norm * b_r[i]).min(
-                gca_norm
-                    * peak
-                    * (ESTIMATE_MARGIN * r.predicted_error + if r.rank < n { r0 } else { 0.0 }),
-            ),
+            Some(r) => (b_gca[i] + gca_norm * b_r[i]).min(gca_norm * r.error_bound),
         }
     };
     // A profile from samples on the grid: Exp if it is one (Lyapunov, constant q), a constant
@@ -1111,6 +1117,24 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         target_error: ft.as_ref().map_or(0.0, |w| w.target),
         t_c_meets_target: ft.as_ref().is_none_or(|w| w.meets),
         windows: ft.as_ref().map_or_else(Vec::new, |w| w.all.clone()),
+        beta_fallback: match (&ft, &spec.beta) {
+            (Some(_), None) => Some(Profile::Table(Table::new(
+                0.0,
+                h,
+                1,
+                (0..=ng)
+                    .map(|i| {
+                        let t = i as f64 * h;
+                        let q = [t - h, t, t + h]
+                            .iter()
+                            .map(|&s| spec.q.eval(s.max(0.0)))
+                            .fold(0.0, f64::max);
+                        bm * (q + b_gca[i]) + spec.eps_s
+                    })
+                    .collect(),
+            )?)),
+            _ => None,
+        },
         taylor_order: ft.as_ref().map_or(0, |w| w.taylor),
     })
 }
@@ -1163,6 +1187,9 @@ fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
     }
     peak * (norm2(ahat) * h).exp()
 }
+
+/// Windows shorter than this (samples) get no run-time check.
+pub const MIN_CHECKED_WINDOW: usize = 10;
 
 /// Largest number of stored window gains (Σ S·n̄·p̄ numbers, 8 MB).
 pub const WINDOW_STORAGE_MAX: usize = 1 << 20;
@@ -1219,6 +1246,8 @@ pub fn choose_window(
             window,
             spacing,
             floor,
+            residual_tol: f64::INFINITY,
+            error_bound: f64::INFINITY,
         })?;
         Ok(WindowReport {
             t: window as f64 * dt,
@@ -1230,6 +1259,8 @@ pub fn choose_window(
             predicted_error: sigma * g.noise_gain,
             floor,
             rank: g.rank,
+            residual_tol: f64::INFINITY,
+            error_bound: f64::INFINITY,
         })
     };
     let build = |k: usize| -> Result<WindowReport> {
@@ -1329,6 +1360,24 @@ pub fn choose_window(
         }
         k = if k <= 2 { k - 1 } else { k * 7 / 10 };
     }
+    // The run-time check of each full-rank window: its error is designed below
+    // ESTIMATE_MARGIN·e_i·G (what β covers), so the output residual stays below ‖C‖ times that
+    // plus the noise (6σ per output).
+    let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), last.t);
+    let c_norm = norm2(&sys.c);
+    for w in &mut all {
+        // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error.
+        w.error_bound =
+            peak * (ESTIMATE_MARGIN * w.predicted_error + if w.rank < n { r0 } else { 0.0 });
+        // Windows of a few samples see the largest intra-sample motion of s (the error is
+        // largest at the start), which the floor does not cover (measured: up to 4× their
+        // predicted error, which ε_s in β absorbs): no run-time check for them.
+        if w.rank == n && w.window >= MIN_CHECKED_WINDOW {
+            w.residual_tol = c_norm * ESTIMATE_MARGIN * w.predicted_error * peak
+                + 6.0 * sigma * (p as f64).sqrt();
+        }
+    }
+    let last = all.last().cloned().unwrap_or(last);
     Ok(Window {
         t_c: last.t,
         window: last.window,

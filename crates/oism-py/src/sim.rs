@@ -545,6 +545,7 @@ pub fn simulate(
                 mu: c.mu,
                 x0: c.x0.clone(),
             }),
+            true_plant: None,
         })
     })
     .py_err()?;
