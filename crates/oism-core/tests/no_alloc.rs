@@ -57,6 +57,7 @@ fn config(
             c1: 5.0,
             rate: 0.5,
         },
+        beta_fallback: Some(Profile::Constant(8.0)),
         observer: ObserverConfig {
             l_gain: DMatrix::from_fn(n, p, |i, j| if i == j { 1.0 } else { 0.0 }),
             tau: 3e-3,
@@ -172,4 +173,28 @@ fn step_does_not_allocate() {
         true,
         20_000,
     );
+    // The finite-time observer: a truncated y(0)-only window, two checked ones (the last
+    // repeating), over several periods, with and without its fall-back to the prior.
+    for tol in [f64::INFINITY, 1e-9] {
+        let w = |window, spacing, floor| oism_core::finite_time::Window {
+            window,
+            spacing,
+            floor,
+            residual_tol: tol,
+            error_bound: 1e-6,
+        };
+        run(
+            config(
+                Injection::FiniteTime {
+                    windows: vec![w(0, 1, 1e-3), w(40, 2, 0.0), w(400, 4, 0.0)],
+                    bound: Profile::Constant(100.0),
+                },
+                Coordinates::SlidingCompensated,
+                0,
+                false,
+            ),
+            false,
+            20_000,
+        );
+    }
 }

@@ -1,269 +1,253 @@
-//! Observer studies (release only), the tables of docs/observer.md:
+//! The tables of docs/observer.md, from the output-feedback suite (release only):
 //!
-//! `cargo run --release -p oism-design --example observer_study -- dt`  (spec §6, dt → 0)
-//! `cargo run --release -p oism-design --example observer_study -- l2 [seeds]`  (random l = 2)
+//! `cargo run --release -p oism-design --example observer_study -- variants [cases] [dt]`
+//! `cargo run --release -p oism-design --example observer_study -- noise [cases]`
+//! `cargo run --release -p oism-design --example observer_study -- cases [count] [dt]`
 //!
-//! The schedule is the stand-in LQR of `testing::lqr_schedule` (or the min-max design with `mm`
-//! as third argument for `dt`).
-use oism_core::{Coordinates, Profile};
-use oism_design::simulate::{simulate_with, Gamma, SimOptions, SplitMix64};
-use oism_design::testing;
+//! Every figure is over the whole run [0, T] (T = 2) of `testing::suite_case(i, 2.0)`: the
+//! min-max design from the true x(0), γ random within q.
+use oism_design::simulate::{simulate_with, Promise, SimOptions, Trajectory};
+use oism_design::testing::suite_case;
 use oism_design::tuning::{Bound, ControllerSpec, InjectionKind};
-use oism_design::MultiPlant;
+use oism_design::CostWeights;
 
-/// The variants compared: name → spec for (dt, μ).
-fn variant(name: &str, dt: f64, mu: f64, l: usize) -> ControllerSpec {
-    let q = Bound::Constant(1.0);
-    let hand = |s: &mut ControllerSpec| {
-        s.beta = Some(Profile::Constant(4.0));
-        s.m_gains = Some((1..=l).map(|k| Profile::Constant(5.0 * k as f64)).collect());
+const T: f64 = 2.0;
+
+fn spec(name: &str, q: f64, mu: f64, dt: f64, noise: f64) -> ControllerSpec {
+    let mut s = match name {
+        "paper" => ControllerSpec::paper(Bound::Constant(q), mu, dt),
+        _ => ControllerSpec::new(Bound::Constant(q), mu, dt),
     };
     match name {
-        "paper-hand" => {
-            let mut s = ControllerSpec::paper(q, mu, dt);
-            hand(&mut s);
-            s
-        }
-        "paper-hand-2nd" => {
-            let mut s = ControllerSpec::paper(q, mu, dt);
-            s.filter_order = 2;
-            hand(&mut s);
-            s
-        }
-        "paper-hand-tau0.01" | "paper-hand-2nd-tau0.01" => {
-            let mut s = ControllerSpec::paper(q, mu, dt);
-            if name.contains("2nd") {
-                s.filter_order = 2;
-            }
-            s.tau = Some(0.01);
-            hand(&mut s);
-            s
-        }
-        "paper-tuned" => ControllerSpec::paper(q, mu, dt),
-        "2nd-decaying-paper-coords" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.coordinates = Coordinates::Paper;
-            s
-        }
-        "2nd-constant-z" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.time_varying_gains = false;
-            s
-        }
-        "hierarchy-default" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.injection = InjectionKind::UnitVector;
-            s
-        }
-        "super-twisting" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.injection = InjectionKind::SuperTwisting;
-            s.filter_order = 0;
-            s
-        }
-        "differentiator" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.injection = InjectionKind::Differentiator;
-            s
-        }
-        "lag-compensated" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.injection = InjectionKind::UnitVector;
-            s.filter_order = 3;
-            s.lag_compensation = true;
-            s.tau = Some(3.0 * dt.sqrt());
-            s
-        }
-        "lyapunov-bound" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.bound = oism_design::tuning::BoundKind::Lyapunov;
-            s
-        }
-        "default" => ControllerSpec::new(q, mu, dt),
-        "tau-env" => {
-            let mut s = ControllerSpec::new(q, mu, dt);
-            s.injection = InjectionKind::UnitVector;
-            let c: f64 = std::env::var("TAU_C")
-                .map(|v| v.parse().unwrap())
-                .unwrap_or(1.0);
-            let p: f64 = std::env::var("TAU_P")
-                .map(|v| v.parse().unwrap())
-                .unwrap_or(0.5);
-            s.tau = Some(c * dt.powf(p));
-            s.lag_compensation = std::env::var("LAGC").is_ok();
-            if let Ok(o) = std::env::var("ORDER") {
-                s.filter_order = o.parse().unwrap();
-            }
-            s
-        }
-        _ => panic!("unknown variant {name}"),
+        "differentiator" => s.injection = InjectionKind::Differentiator,
+        "unit_vector" => s.injection = InjectionKind::UnitVector,
+        _ => {}
     }
+    s.noise = noise;
+    s
 }
 
-fn run(
-    sys: &MultiPlant,
-    sched: &oism_core::Table,
-    spec: &ControllerSpec,
-    x0: &[f64],
-    horizon: f64,
-) -> Result<oism_design::Summary, String> {
-    let d = testing::d_table(sys, horizon, 100).unwrap();
-    let (ctrl, _g) = spec
-        .build(sys, sched.clone(), d, horizon)
-        .map_err(|e| e.to_string())?;
-    let rec = ((0.01 / spec.dt) as usize).max(1);
+/// Per run: x̂(0) error / prior, peak |x − x̂| / max|x|, time to stay within 1 % of max|x|,
+/// max|s|/(β dt), min sliding margin, worst/V*, worst/full state, t_c.
+struct M {
+    e0: f64,
+    peak: f64,
+    t1: f64,
+    s_ratio: f64,
+    margin: f64,
+    cost: f64,
+    vs_fs: f64,
+    t_c: f64,
+    failed: bool,
+}
+
+fn t_within(tr: &Trajectory, frac: f64) -> f64 {
+    let n = tr.x.width;
+    let maxx = (0..tr.t.len())
+        .map(|k| tr.x.row(k).iter().map(|v| v * v).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    let mut from = f64::INFINITY;
+    for k in 0..tr.t.len() {
+        let e: f64 = (0..n)
+            .map(|j| (tr.x.row(k)[j] - tr.x_hat.row(k)[j]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if e > frac * maxx {
+            from = f64::INFINITY;
+        } else if from.is_infinite() {
+            from = tr.t[k];
+        }
+    }
+    from
+}
+
+fn measure(i: usize, name: &str, dt: f64, noise: f64, plant_error: f64) -> Option<M> {
+    let (case, des) = suite_case(i, T);
+    let sp = spec(name, case.q, case.mu, dt, noise);
+    let (ctrl, gains) = match sp.from_design(&des) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("case {i} {name}: {e}");
+            return None;
+        }
+    };
+    let true_plant = (plant_error > 0.0).then(|| {
+        let mut blocks = oism_design::tuning::plant_blocks(&case.system);
+        let mut k = 0usize;
+        for b in &mut blocks {
+            for v in b.a.iter_mut().chain(b.b.iter_mut()) {
+                k += 1;
+                *v *= 1.0 + plant_error * if k % 3 == 0 { -1.0 } else { 1.0 };
+            }
+        }
+        oism_core::StackedPlant::new(blocks).unwrap()
+    });
     let opts = SimOptions {
-        settle_time: Some(2.5),
-        record_every: rec,
+        horizon: Some(T),
+        costs: Some(CostWeights::from_system(&case.system, Some(&des))),
+        noise,
+        noise_seed: 7 + i as u64,
+        promise: Some(Promise {
+            q: Some(case.q),
+            mu: Some(case.mu),
+            x0: Some(des.x0.as_slice().to_vec()),
+        }),
+        true_plant,
         ..Default::default()
     };
-    let tr =
-        simulate_with(&ctrl, x0, &Gamma::sine(1.0, 1.0, 0.0), &opts).map_err(|e| e.to_string())?;
-    match tr.diverged {
-        Some(e) => Err(format!("diverged: {e}")),
-        None => Ok(tr.summary),
+    let of = simulate_with(&ctrl, case.x0.as_slice(), &case.gamma, &opts).ok()?;
+    let fs = simulate_with(
+        &ctrl,
+        case.x0.as_slice(),
+        &case.gamma,
+        &SimOptions {
+            full_state: true,
+            record_every: 1 << 30,
+            ..opts
+        },
+    )
+    .ok()?;
+    let s = &of.summary;
+    let bad = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
+    let (w, wf) = match (s.worst_cost, fs.summary.worst_cost) {
+        (Some(w), Some(f)) => (w, f),
+        _ => (f64::INFINITY, 1.0),
+    };
+    let peak = (0..of.t.len())
+        .map(|k| {
+            (0..of.x.width)
+                .map(|j| (of.x.row(k)[j] - of.x_hat.row(k)[j]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .fold(0.0, f64::max);
+    Some(M {
+        e0: s.initial_error / s.prior_error,
+        peak: peak / s.max_state,
+        t1: t_within(&of, 0.01),
+        s_ratio: s.max_abs_s / s.max_beta_dt,
+        margin: s.min_sliding_margin,
+        cost: bad(w / des.value),
+        vs_fs: bad(w / wf),
+        t_c: gains.t_c,
+        failed: of.diverged.is_some() || s.failed_checks().count() > 0,
+    })
+}
+
+fn med(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+fn row(label: &str, ms: &[M]) {
+    let col = |f: &dyn Fn(&M) -> f64| -> (f64, f64) {
+        let mut v: Vec<f64> = ms.iter().map(f).collect();
+        let mx = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (med(&mut v), mx)
+    };
+    let (e0m, e0x) = col(&|m| m.e0);
+    let (pm, px) = col(&|m| m.peak);
+    let (tm, tx) = col(&|m| m.t1);
+    let (sm, sx) = col(&|m| m.s_ratio);
+    let (cm, cx) = col(&|m| m.cost);
+    let (fm, fx) = col(&|m| m.vs_fs);
+    let neg = ms.iter().filter(|m| m.margin < 0.0).count();
+    let met = ms
+        .iter()
+        .filter(|m| {
+            m.e0 <= 1.0
+                && m.t1 <= m.t_c.max(1e-300).max(if m.t_c == 0.0 { 0.05 * T } else { 0.0 })
+                && m.s_ratio <= 5.0
+                && m.margin >= 0.0
+                && m.cost <= 1.02
+                && m.vs_fs <= 1.02
+        })
+        .count();
+    let fails = ms.iter().filter(|m| m.failed).count();
+    println!(
+        "| {label} | {} | {e0m:.2} / {e0x:.2} | {pm:.2} / {px:.3} | {} / {} | {sm:.2} / {sx:.2} | {neg} | {cm:.4} / {cx:.4} | {fm:.4} / {fx:.4} | {met} | {fails} |",
+        ms.len(),
+        fmt_t(tm),
+        fmt_t(tx),
+    );
+}
+
+fn fmt_t(t: f64) -> String {
+    if t.is_finite() {
+        format!("{t:.3}")
+    } else {
+        "never".into()
     }
 }
 
-const VARIANTS: [&str; 12] = [
-    "paper-hand",
-    "paper-hand-2nd",
-    "paper-hand-tau0.01",
-    "paper-hand-2nd-tau0.01",
-    "paper-tuned",
-    "2nd-decaying-paper-coords",
-    "2nd-constant-z",
-    "hierarchy-default",
-    "super-twisting",
-    "differentiator",
-    "lag-compensated",
-    "lyapunov-bound",
-];
+fn header() {
+    println!("| variant | runs | x̂(0) err / prior (median / max) | peak \\|x − x̂\\| / max\\|x\\| | t(1 %) s | max\\|s\\| / (β dt) | runs with β < \\|γ\\| + \\|GCA e\\| | worst / V* | worst / full state | all four targets | runs failing own checks |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+}
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let study = args.get(1).map(String::as_str).unwrap_or("dt");
-    let only: Option<Vec<String>> = std::env::var("VARIANTS")
-        .ok()
-        .map(|v| v.split(',').map(String::from).collect());
-    let variants: Vec<&str> = VARIANTS
-        .iter()
-        .copied()
-        .filter(|v| only.as_ref().is_none_or(|o| o.iter().any(|x| x == v)))
-        .collect();
-    match study {
-        "dt" => {
-            let sys = testing::paper_example();
-            let mut x0 = testing::paper_x0();
-            for (i, v) in x0.iter_mut().enumerate() {
-                *v += if i % 2 == 0 { 0.3 } else { -0.3 };
-            }
-            let sched = if args.get(2).map(String::as_str) == Some("mm") {
-                oism_design::minmax_lq(&sys, &testing::paper_x0(), 5.0, &Default::default())
-                    .unwrap()
-                    .schedule
-            } else {
-                testing::lqr_schedule(&sys).unwrap()
-            };
-            println!("| variant | dt = 1e-3 | dt = 1e-4 | dt = 1e-5 | max\\|s\\|/(β dt) at 1e-4 |");
-            println!("|---|---|---|---|---|");
-            for name in variants.iter().chain(["default"].iter()) {
-                let mut row = format!("| {name} |");
-                let mut sratio = String::new();
-                for dt in [1e-3, 1e-4, 1e-5] {
-                    match run(&sys, &sched, &variant(name, dt, 1.5, 1), x0.as_slice(), 5.0) {
-                        Ok(s) => {
-                            row += &format!(" {:.2e} |", s.settled_error);
-                            if dt == 1e-4 {
-                                sratio = format!("{:.2}", s.max_abs_s / s.max_beta_dt);
-                            }
-                        }
-                        Err(e) => row += &format!(" {e} |"),
-                    }
-                }
-                println!("{row} {sratio} |");
+    let what = args.get(1).map_or("variants", |s| s.as_str());
+    let count: usize = args.get(2).map_or(32, |s| s.parse().unwrap());
+    let dt: f64 = args.get(3).map_or(1e-4, |s| s.parse().unwrap());
+    match what {
+        "variants" => {
+            println!("suite of {count} systems, dt = {dt:e}, T = {T}");
+            header();
+            for name in ["auto", "differentiator", "unit_vector", "paper"] {
+                let ms: Vec<M> = (0..count)
+                    .filter_map(|i| measure(i, name, dt, 0.0, 0.0))
+                    .collect();
+                row(name, &ms);
             }
         }
-        "l2" => {
-            let seeds: Vec<u64> = args
-                .get(2)
-                .map(|a| a.split(',').map(|x| x.parse().unwrap()).collect())
-                .unwrap_or(vec![1, 20, 40]);
-            for seed in seeds {
-                let (sys, used, sched) = testing::random_l2_case(seed);
-                let mut rng = SplitMix64::new(used + 1000);
-                let mut x0 = nalgebra::DVector::from_fn(10, |_, _| rng.normal());
-                for a in 0..2 {
-                    let mut blk = x0.rows_mut(5 * a, 5);
-                    let nn = blk.norm();
-                    blk /= nn;
-                }
-                println!(
-                    "\nseed {used}: |H⁺| = {:.1}\n",
-                    oism_design::linalg::singular_values(&sys.h_pinv)[0]
-                );
-                println!("| variant | dt = 1e-4 | dt = 1e-5 |");
-                println!("|---|---|---|");
-                for name in &variants {
-                    let mut row = format!("| {name} |");
-                    for dt in [1e-4, 1e-5] {
-                        match run(&sys, &sched, &variant(name, dt, 1.0, 2), x0.as_slice(), 5.0) {
-                            Ok(s) => {
-                                row += &format!(" {:.1} % |", 100.0 * s.settled_error / s.max_state)
-                            }
-                            Err(e) => row += &format!(" {e} |"),
-                        }
-                    }
-                    println!("{row}");
-                }
-            }
-        }
-        "cost" => {
-            let sys = testing::paper_example();
-            let x0 = testing::paper_x0();
-            let des = oism_design::minmax_lq(&sys, &x0, 5.0, &Default::default()).unwrap();
-            println!(
-                "designed: value {:.5} costs {:?} λ* {:?}",
-                des.value, des.costs, des.weights
-            );
-            let dt: f64 = args.get(2).map(|a| a.parse().unwrap()).unwrap_or(1e-4);
-            println!("| variant | worst/value − 1 | h_a/des − 1 | full-state worst/value − 1 | settled u0 gap |");
-            println!("|---|---|---|---|---|");
-            for name in variants.iter().chain(["default"].iter()) {
-                let spec = variant(name, dt, 1.5, 1);
-                let (ctrl, _g) = spec.from_design(&des).unwrap();
-                let costs = oism_design::CostWeights::from_system(&sys, Some(&des));
-                let mut out = vec![];
-                for full in [false, true] {
-                    let opts = SimOptions {
-                        costs: Some(costs.clone()),
-                        full_state: full,
-                        settle_time: Some(2.5),
-                        record_every: 100,
-                        ..Default::default()
+        "noise" => {
+            println!("suite of {count} systems, dt = {dt:e}, T = 2; the controller designed for the noise σ");
+            header();
+            for name in ["auto", "paper"] {
+                for (sigma, err) in [
+                    (1e-9, 0.0),
+                    (1e-7, 0.0),
+                    (1e-5, 0.0),
+                    (1e-3, 0.0),
+                    (0.0, 1e-4),
+                ] {
+                    let ms: Vec<M> = (0..count)
+                        .filter_map(|i| measure(i, name, dt, sigma, err))
+                        .collect();
+                    let label = if err > 0.0 {
+                        format!("{name}, plant error {err:e}")
+                    } else {
+                        format!("{name}, σ = {sigma:e}")
                     };
-                    let tr =
-                        simulate_with(&ctrl, x0.as_slice(), &Gamma::sine(1.0, 1.0, 0.0), &opts)
-                            .unwrap();
-                    out.push(tr.summary);
+                    row(&label, &ms);
                 }
-                let s = &out[0];
-                println!(
-                    "| {name} | {:+.2} % | {} | {:+.3} % | {:.2e} |",
-                    100.0 * s.worst_cost_rel_error.unwrap_or(f64::NAN),
-                    s.cost_rel_error
-                        .as_ref()
-                        .map(|v| v
-                            .iter()
-                            .map(|x| format!("{:+.2} %", 100.0 * x))
-                            .collect::<Vec<_>>()
-                            .join(", "))
-                        .unwrap_or_default(),
-                    100.0 * out[1].worst_cost_rel_error.unwrap_or(f64::NAN),
-                    s.settled_u0_gap
-                );
             }
         }
-        _ => eprintln!("unknown study {study}"),
+        "cases" => {
+            println!("| case | l | N | m | n̄ | p̄ | t_c | x̂(0) err / prior | t(1 %) | max\\|s\\|/(β dt) | worst / V* | worst / full state |");
+            println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+            for i in 0..count {
+                let (case, _) = suite_case(i, T);
+                let s = &case.system;
+                if let Some(m) = measure(i, "auto", dt, 0.0, 0.0) {
+                    println!(
+                        "| {i} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {:.2} | {:.5} | {:.5} |",
+                        s.observability_index,
+                        s.n_plants(),
+                        s.m(),
+                        s.n(),
+                        s.p(),
+                        m.t_c,
+                        m.e0,
+                        fmt_t(m.t1),
+                        m.s_ratio,
+                        m.cost,
+                        m.vs_fs
+                    );
+                }
+            }
+        }
+        other => eprintln!("unknown study {other:?}: variants | noise | cases"),
     }
 }

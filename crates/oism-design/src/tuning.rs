@@ -1188,6 +1188,9 @@ fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
     peak * (norm2(ahat) * h).exp()
 }
 
+/// The part of r0 that a window's error bound always allows (see [`choose_window`]).
+pub const CHECK_FLOOR: f64 = 1e-3;
+
 /// Windows shorter than this (samples) get no run-time check.
 pub const MIN_CHECKED_WINDOW: usize = 10;
 
@@ -1366,15 +1369,19 @@ pub fn choose_window(
     let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), last.t);
     let c_norm = norm2(&sys.c);
     for w in &mut all {
-        // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error.
-        w.error_bound =
-            peak * (ESTIMATE_MARGIN * w.predicted_error + if w.rank < n { r0 } else { 0.0 });
+        // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error. The
+        // floor CHECK_FLOOR·r0 keeps the run-time checks to gross contradictions (model error):
+        // the model's own residual in the first samples is not white, and reached 100× a short
+        // window's predicted error on §6.
+        w.error_bound = peak
+            * (ESTIMATE_MARGIN * w.predicted_error
+                + CHECK_FLOOR * r0
+                + if w.rank < n { r0 } else { 0.0 });
         // Windows of a few samples see the largest intra-sample motion of s (the error is
         // largest at the start), which the floor does not cover (measured: up to 4× their
         // predicted error, which ε_s in β absorbs): no run-time check for them.
         if w.rank == n && w.window >= MIN_CHECKED_WINDOW {
-            w.residual_tol = c_norm * ESTIMATE_MARGIN * w.predicted_error * peak
-                + 6.0 * sigma * (p as f64).sqrt();
+            w.residual_tol = c_norm * w.error_bound + 6.0 * sigma * (p as f64).sqrt();
         }
     }
     let last = all.last().cloned().unwrap_or(last);
