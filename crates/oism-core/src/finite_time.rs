@@ -53,18 +53,31 @@ pub struct Window {
     /// While its estimate is in use, `|e_y − C r̂|` above this means the data contradict the
     /// model (model error, noise beyond the design): the estimate is dropped and x̂ falls back
     /// to the prior x̃ until the next window (∞: never checked).
-    #[cfg_attr(feature = "serde", serde(default = "infinite"))]
+    #[cfg_attr(
+        feature = "serde",
+        serde(default = "infinite", deserialize_with = "null_is_infinite")
+    )]
     pub residual_tol: f64,
     /// The designed bound on its estimate's error. A new estimate farther from the running one
     /// than the sum of the two bounds contradicts the model: the observer falls back to the
     /// prior x̃ for the rest of the run (∞: never checked).
-    #[cfg_attr(feature = "serde", serde(default = "infinite"))]
+    #[cfg_attr(
+        feature = "serde",
+        serde(default = "infinite", deserialize_with = "null_is_infinite")
+    )]
     pub error_bound: f64,
 }
 
 #[cfg(feature = "serde")]
 fn infinite() -> f64 {
     f64::INFINITY
+}
+
+/// JSON has no ∞ (serde_json writes it as null): null reads back as ∞.
+#[cfg(feature = "serde")]
+fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> core::result::Result<f64, D::Error> {
+    use serde::Deserialize;
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
 }
 
 

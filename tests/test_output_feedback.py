@@ -1,0 +1,128 @@
+"""Output feedback that delivers the design (docs/observer.md): the run's own checks, output
+noise, the t_c and noise options, and the CLI's WARNING lines with exit status 3.
+
+The suite of 32 random systems (l = 1..4) is asserted in Rust
+(crates/oism-design/tests/output_feedback.rs); here the same promises through the Python API.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import oism
+
+
+@pytest.fixture(scope="module")
+def des() -> oism.MinMaxDesign:
+    ex = oism.examples.paper()
+    return oism.minmax_lq(ex.system, ex.x0, ex.T)
+
+
+@pytest.fixture(scope="module")
+def ctrl(des: oism.MinMaxDesign) -> oism.Controller:
+    return oism.Controller(des, dt=1e-4, q=1.0, mu=1.5)
+
+
+def _checks(traj: oism.Trajectory) -> dict:
+    return {c["name"]: c for c in traj.summary()["checks"]}
+
+
+def test_p1_meets_every_promise_over_the_whole_run(ctrl: oism.Controller, des: oism.MinMaxDesign) -> None:
+    traj = oism.simulate(ctrl, des.x0, gamma=oism.Sine(1.0, 1.0))
+    s = traj.summary()
+    checks = _checks(traj)
+    assert set(checks) >= {"estimate_converged", "sliding_kept", "cost", "gamma_within_q", "x0_within_mu",
+                           "horizon_within_design"}
+    assert all(c["passed"] is True for c in checks.values()), checks
+    g = ctrl.gains
+    # 1. never worse than the prior, at t = 0 and against 2 b(t) throughout.
+    assert s["initial_error"] <= s["prior_error"]
+    assert s["max_error_over_bound"] <= 1.0
+    # 2. converged by the designed t_c ≤ 0.05 T.
+    assert s["t_c"] == pytest.approx(g["t_c"]) and s["t_c_designed"] and g["t_c"] <= 0.05 * 5.0
+    assert s["converged_error"] <= 0.01 * s["max_state"]
+    e = np.linalg.norm(np.asarray(traj.x) - np.asarray(traj.x_hat), axis=1)
+    t = np.asarray(traj.t)
+    assert e[t >= g["t_c"] - 1e-12].max() <= 0.01 * np.linalg.norm(traj.x, axis=1).max()
+    # 3. slides from t = 0.
+    assert np.asarray(traj.s)[0, 0] == 0.0
+    assert s["min_sliding_margin"] > 0 and s["max_abs_s"] <= 5 * s["max_beta_dt"]
+    # 4. delivers the design, and matches the full-state run.
+    fs = oism.simulate(ctrl, des.x0, gamma=oism.Sine(1.0, 1.0), full_state=True).summary()
+    assert s["worst_cost"] <= 1.02 * des.value and s["worst_cost"] <= 1.02 * fs["worst_cost"]
+    assert _checks_dict(fs)["estimate_converged"]["passed"] is None  # no estimate in a full-state run
+
+
+def _checks_dict(summary: dict) -> dict:
+    return {c["name"]: c for c in summary["checks"]}
+
+
+def test_a_broken_assumption_fails_its_check(ctrl: oism.Controller, des: oism.MinMaxDesign) -> None:
+    # |γ| = 3 > q = 1 (A2 broken) and x(0) far outside μ (A3 broken), from another x(0).
+    x0 = np.asarray(des.x0) * 3.0
+    traj = oism.simulate(ctrl, x0, gamma=oism.Constant(3.0), T=1.0)
+    checks = _checks(traj)
+    assert checks["gamma_within_q"]["passed"] is False and checks["gamma_within_q"]["value"] == pytest.approx(3.0)
+    assert checks["x0_within_mu"]["passed"] is False
+    assert checks["cost"]["passed"] is None  # not the design's x(0) nor its horizon
+    assert checks["horizon_within_design"]["passed"] is True
+
+
+def test_output_noise_is_seeded_and_checked(ctrl: oism.Controller, des: oism.MinMaxDesign) -> None:
+    a = oism.simulate(ctrl, des.x0, T=0.2, noise=1e-6, noise_seed=1)
+    b = oism.simulate(ctrl, des.x0, T=0.2, noise=1e-6, noise_seed=1)
+    c = oism.simulate(ctrl, des.x0, T=0.2, noise=1e-6, noise_seed=2)
+    clean = oism.simulate(ctrl, des.x0, T=0.2)
+    np.testing.assert_array_equal(a.u, b.u)
+    assert not np.array_equal(a.u, c.u)
+    # The plant's output is recorded without the noise; the controller saw it.
+    assert not np.array_equal(a.u, clean.u)
+    sa = a.summary()
+    assert sa["max_error_over_bound"] <= 1.0 and sa["min_sliding_margin"] > 0
+    with pytest.raises(oism.InvalidValueError):
+        oism.simulate(ctrl, des.x0, T=0.2, noise=-1.0)
+    with pytest.raises(oism.InvalidValueError):
+        oism.simulate(ctrl, des.x0, T=0.2, noise=float("nan"))
+
+
+def test_t_c_and_noise_are_designed_and_overridable(des: oism.MinMaxDesign) -> None:
+    quiet = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5).gains
+    noisy = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"noise": 1e-3}).gains
+    assert noisy["noise"] == 1e-3 and noisy["predicted_error"] > quiet["predicted_error"]
+    assert noisy["t_c"] >= quiet["t_c"]
+    assert quiet["t_c_meets_target"] and "shortest" in quiet["t_c_rule"]
+    given = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"t_c": 0.03}).gains
+    assert given["t_c"] == pytest.approx(0.03) and "t_c" in given["overridden"]
+    assert given["windows"][-1]["t"] == pytest.approx(0.03)
+    for bad in ({"t_c": -1.0}, {"t_c": 10.0}, {"noise": -1e-3}):
+        with pytest.raises(oism.InvalidValueError):
+            oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains=bad)
+    # The paper's scheme stays available and designs no t_c.
+    paper = oism.Controller(des, dt=1e-4, gains="paper").gains
+    assert paper["injection"] == "unit_vector" and paper["t_c"] == 0.0
+
+
+def test_cli_warns_and_exits_3_when_a_check_fails(tmp_path: Path) -> None:
+    cfg = tmp_path / "broken.toml"
+    paper = (Path(__file__).resolve().parents[1] / "examples" / "paper.toml").read_text()
+    # The paper's own scheme (first-order filter, constant gains): its estimate does not settle
+    # to 1 % within 0.05 T on §6, which the run must say.
+    assert 'gains = "auto"' in paper
+    cfg.write_text(paper.replace('gains = "auto"', 'gains = "paper"', 1))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "oism", "run", str(cfg), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 3, (r.stdout, r.stderr)
+    warnings = [line for line in r.stderr.splitlines() if line.startswith("WARNING:")]
+    assert any("estimate_converged failed" in w for w in warnings), r.stderr
+    assert "finished" in r.stdout and "failed check" in r.stdout and "done" not in r.stdout.splitlines()[-1]
+    report = (out / "report.md").read_text()
+    head = report.split("System:")[0]
+    assert "## Warnings" in head and "estimate_converged" in head
+    help_text = subprocess.run([sys.executable, "-m", "oism", "--help"], capture_output=True, text=True).stdout
+    assert "3 a run finished but failed a check" in " ".join(help_text.split())
