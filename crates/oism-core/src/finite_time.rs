@@ -303,9 +303,6 @@ impl FiniteTime {
         bound: Profile,
     ) -> Result<Self> {
         bound.validate("observer.injection.bound")?;
-        if windows.is_empty() {
-            return Err(Error::value(NAME, "needs at least one window"));
-        }
         if windows.windows(2).any(|w| w[1].window <= w[0].window) {
             return Err(Error::value(NAME, "the windows must lengthen strictly"));
         }
@@ -332,7 +329,8 @@ impl FiniteTime {
         })
     }
 
-    /// K of the last window: the estimate is final from this sample on.
+    /// K of the last window: the estimate is final from this sample on (0 without windows:
+    /// then x̂ is the exactly advanced Luenberger prior x̃ alone).
     pub fn window(&self) -> usize {
         self.windows.last().map_or(0, |w| w.spec.window)
     }

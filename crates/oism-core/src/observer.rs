@@ -427,7 +427,10 @@ impl Observer {
     /// The designed convergence time t_c = K_w·dt of the finite-time estimator (None for the
     /// other injections, which promise none).
     pub fn convergence_time(&self) -> Option<f64> {
-        self.finite.as_ref().map(|f| f.window() as f64 * self.dt)
+        self.finite
+            .as_ref()
+            .filter(|f| !f.windows().is_empty())
+            .map(|f| f.window() as f64 * self.dt)
     }
 
     /// True if `H⁺ V` is applied as block-diagonal plus low rank (else as a dense product).

@@ -230,7 +230,9 @@ fn main() {
             for i in 0..count {
                 let (case, _) = suite_case(i, T);
                 let s = &case.system;
-                if let Some(m) = measure(i, "auto", dt, 0.0, 0.0) {
+                let noise: f64 = std::env::var("NOISE").map_or(0.0, |v| v.parse().unwrap());
+                let perr: f64 = std::env::var("PLANT_ERROR").map_or(0.0, |v| v.parse().unwrap());
+                if let Some(m) = measure(i, "auto", dt, noise, perr) {
                     println!(
                         "| {i} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {:.2} | {:.5} | {:.5} |",
                         s.observability_index,

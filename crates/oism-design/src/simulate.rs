@@ -854,6 +854,8 @@ pub fn simulate_with(
     };
     sim.output(&mut y);
     add_noise(&mut y);
+    // The first step sees the same (noisy) y(0) as the initial state: s(0) = 0 exactly.
+    let y0 = y.clone();
     let mut st = State::new(ctrl, &y, opts.x_tilde0.as_deref())?;
     let (t_c, t_c_designed) = match ctrl.observer().convergence_time() {
         Some(t) if !opts.full_state => (t, true),
@@ -904,8 +906,10 @@ pub fn simulate_with(
 
     for j in 0..=steps {
         let t = j as f64 * dt;
-        sim.output(&mut y);
-        if j > 0 {
+        if j == 0 {
+            y.copy_from_slice(&y0);
+        } else {
+            sim.output(&mut y);
             add_noise(&mut y);
         }
         let x = sim.x();
@@ -1122,15 +1126,20 @@ fn checks(
             format!("the finite-time estimates contradicted the data at t = {t:.4} s (model error or noise beyond the design): x̂ fell back to the prior x̃"),
         ));
     }
+    // Output noise enters s = G y + σ directly: its own part, 6σ‖G‖√p̄, is allowed on top.
+    let noise_s = 6.0 * opts.noise * oism_core::num::norm(ctrl.plant().g().as_slice())
+        * (ctrl.p() as f64).sqrt();
     let ratio = sm.max_abs_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);
+    let allowed = SLIDING_TOL + noise_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);
     out.push(check(
         "sliding_kept",
-        Some(ratio <= SLIDING_TOL && !diverged),
+        Some(ratio <= allowed && !diverged),
         ratio,
-        SLIDING_TOL,
+        allowed,
         format!(
-            "max|s| / (max β·dt) over the run (min β − |γ| − |GCA(x − x̂)| = {:.3e})",
-            sm.min_sliding_margin
+            "max|s| / (max β·dt) over the run (min β − |γ| − |GCA(x − x̂)| = {:.3e}{})",
+            sm.min_sliding_margin,
+            if opts.noise > 0.0 { "; the output noise's own part of s allowed" } else { "" }
         ),
     ));
     let des_x0 = opts.promise.as_ref().and_then(|p| p.x0.as_ref());

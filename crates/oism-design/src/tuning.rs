@@ -1188,6 +1188,10 @@ fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
     peak * (norm2(ahat) * h).exp()
 }
 
+/// The last window is used only if its predicted error is at most this part of r0; an earlier
+/// one if at most ten times that and half the prior's bound b(t).
+pub const USEFUL_FRACTION: f64 = 1.0;
+
 /// The part of r0 that a window's error bound always allows (see [`choose_window`]).
 pub const CHECK_FLOOR: f64 = 1e-3;
 
@@ -1344,7 +1348,7 @@ pub fn choose_window(
         ));
     }
     // Earlier windows: 0.7 K, 0.49 K, …, 1 and y(0) alone (truncated where they cannot resolve a
-    // direction), kept when clearly better than the prior's bound.
+    // direction), kept when their predicted error is a small part of the prior's r0.
     let mut all = vec![last.clone()];
     let mut stored = last.points * n * p;
     let mut k = last.window * 7 / 10;
@@ -1353,12 +1357,14 @@ pub fn choose_window(
             stored += w.points * n * p;
             if w.window < all[0].window
                 && stored <= WINDOW_STORAGE_MAX
-                && w.predicted_error < 0.5 * b.eval(w.t)
+                && w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0)
             {
                 all.insert(0, w);
             }
         }
-        if k == 0 {
+        // y(0) alone (k = 0) only without designed noise: with noise x̂(0) stays the prior
+        // x̃(0), never worse whatever the noise draws.
+        if k == 0 || (k == 1 && spec.noise > 0.0) {
             break;
         }
         k = if k <= 2 { k - 1 } else { k * 7 / 10 };
@@ -1385,16 +1391,33 @@ pub fn choose_window(
         }
     }
     let last = all.last().cloned().unwrap_or(last);
+    // A window whose predicted error is not a small part of r0 (noise beyond what the windows
+    // can average) would only replace the prior by noise: then no window at all, and x̂ is the
+    // exactly advanced Luenberger x̃.
+    let (all, rule) = if last.predicted_error > USEFUL_FRACTION * r0 {
+        (
+            vec![],
+            format!(
+                "no window: the least predicted error {:.2e} exceeds {USEFUL_FRACTION}·r0 = {:.2e} (σ = {:.1e}, l = {l}), so x̂ is the Luenberger prior x̃ alone",
+                last.predicted_error,
+                USEFUL_FRACTION * r0,
+                spec.noise
+            ),
+        )
+    } else {
+        (all, rule)
+    };
+    let none = all.is_empty();
     Ok(Window {
-        t_c: last.t,
-        window: last.window,
-        spacing: last.spacing,
-        points: last.points,
+        t_c: if none { 0.0 } else { last.t },
+        window: if none { 0 } else { last.window },
+        spacing: if none { 0 } else { last.spacing },
+        points: if none { 0 } else { last.points },
         noise_gain: last.noise_gain,
         conditioning: last.conditioning,
         predicted: last.predicted_error,
         target,
-        meets: last.predicted_error <= target,
+        meets: !none && last.predicted_error <= target,
         rule,
         all,
         taylor: model.taylor_order(),

@@ -127,9 +127,14 @@ fn targets(rows: &[Row], cost: bool) -> Vec<String> {
         if s.min_sliding_margin < 0.0 {
             fail(format!("β − |γ| − |GCA e| = {:.3e} < 0", s.min_sliding_margin));
         }
-        let ratio = s.max_abs_s / s.max_beta_dt;
-        if ratio > 5.0 {
-            fail(format!("max|s| = {ratio:.2}·max β dt"));
+        // max|s| ≤ 5 max β dt (plus the output noise's own part of s, when there is noise).
+        let sliding = s.checks.iter().find(|c| c.name == "sliding_kept").unwrap();
+        if sliding.passed != Some(true) {
+            fail(format!(
+                "max|s| = {:.2}·max β dt (allowed {:.2})",
+                sliding.value.unwrap_or(f64::NAN),
+                sliding.threshold.unwrap_or(f64::NAN)
+            ));
         }
         if cost {
             let (w, f) = (s.worst_cost.unwrap(), r.fs.worst_cost.unwrap());
