@@ -1,5 +1,8 @@
-"""oism.studies: the estimation error vanishes as dt → 0 with τ tied to dt (docs/observer.md,
-table 1, min-max schedule: 4.08e-3, 9.67e-4, 2.83e-4 for dt = 1e-3, 1e-4, 1e-5)."""
+"""oism.studies: the estimation error vanishes as dt → 0 (the paper's claim, docs/observer.md
+"The example of spec §6"). The default finite-time observer: settled error 3.2e-8, 3.1e-10,
+6.8e-11 for dt = 1e-3, 1e-4, 1e-5; the paper's preset scheme (τ = √dt): 0.91, 0.30, 0.095 —
+both falling ≥ 3× per decade. The bounds below (4.08e-3, 9.67e-4, 2.83e-4) are the previous
+default's, which the current one stays far under."""
 
 from __future__ import annotations
 
@@ -39,6 +42,11 @@ def test_accuracy_at_1e5(des: oism.MinMaxDesign) -> None:
     rows = studies.accuracy_vs_dt((1e-4, 1e-5), design=des)
     assert rows[1]["settled_error"] <= 2 * 2.83e-4
     assert rows[1]["ratio"] >= 3.0
+
+
+def test_accuracy_vs_dt_of_the_papers_scheme(des: oism.MinMaxDesign) -> None:
+    rows = studies.accuracy_vs_dt((1e-3, 1e-4), design=des, gains="paper")
+    assert rows[1]["ratio"] >= 3.0 and rows[1]["settled_error"] <= 2 * 0.30
 
 
 def test_accuracy_vs_dt_options(des: oism.MinMaxDesign) -> None:
