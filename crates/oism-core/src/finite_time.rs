@@ -290,6 +290,19 @@ pub struct FiniteTime {
     pub(crate) bound: Profile,
     p: usize,
     hold: num::DenseOp,
+    /// Below [`DENSE_BELOW`] states: `e^{Ã dt}`, `Γ` and Φ as dense operators (n̄² each, fewer
+    /// multiply-adds than q + 1 structured products there), built from the same kernel.
+    dense: Option<DenseUpdate>,
+}
+
+/// States below which the exact update runs as dense products.
+pub const DENSE_BELOW: usize = num::COLUMN_FORM_ROWS;
+
+#[derive(Debug, Clone)]
+struct DenseUpdate {
+    e: num::DenseOp,
+    gamma: num::DenseOp,
+    phi: num::DenseOp,
 }
 
 impl FiniteTime {
@@ -326,6 +339,30 @@ impl FiniteTime {
             bound,
             p: plant.p(),
             hold: num::DenseOp::new(&model.hold),
+            dense: (plant.n() < DENSE_BELOW).then(|| {
+                // e^{Ã dt} and Γ column by column from the kernel (w = 0, then x = 0, w = e_i).
+                let n = plant.n();
+                let mut e = DMatrix::zeros(n, n);
+                let mut g = DMatrix::zeros(n, n);
+                let mut sc = ZohScratch::new(n, plant.m());
+                let (mut x, mut w) = (vec![0.0; n], vec![0.0; n]);
+                for i in 0..n {
+                    x.iter_mut().for_each(|v| *v = 0.0);
+                    w.iter_mut().for_each(|v| *v = 0.0);
+                    x[i] = 1.0;
+                    zoh_advance(plant, model.taylor, dt, &mut x, &w, &mut sc);
+                    e.column_mut(i).copy_from_slice(&x);
+                    x.iter_mut().for_each(|v| *v = 0.0);
+                    w[i] = 1.0;
+                    zoh_advance(plant, model.taylor, dt, &mut x, &w, &mut sc);
+                    g.column_mut(i).copy_from_slice(&x);
+                }
+                DenseUpdate {
+                    e: num::DenseOp::new(&e),
+                    gamma: num::DenseOp::new(&g),
+                    phi: num::DenseOp::new(&model.phi),
+                }
+            }),
         })
     }
 
@@ -414,6 +451,37 @@ impl FiniteTime {
             }
         }
         done
+    }
+}
+
+impl FiniteTime {
+    /// `x ← e^{Ã dt} x + Γ w` (w held); dense below [`DENSE_BELOW`] states, else by Horner.
+    #[inline]
+    pub(crate) fn advance(&self, plant: &StackedPlant, dt: f64, x: &mut [f64], w: &[f64], s: &mut ZohScratch) {
+        match &self.dense {
+            Some(d) => {
+                s.v.iter_mut().for_each(|v| *v = 0.0);
+                d.e.apply_acc(1.0, x, &mut s.v);
+                d.gamma.apply_acc(1.0, w, &mut s.v);
+                x.copy_from_slice(&s.v);
+            }
+            None => zoh_advance(plant, self.taylor, dt, x, w, s),
+        }
+    }
+
+    /// `r ← Φ r`; dense below [`DENSE_BELOW`] states, else the update with `w = −L C r`
+    /// (then false is returned and the caller runs that update).
+    #[inline]
+    pub(crate) fn dense_phi(&self, r: &mut [f64], s: &mut ZohScratch) -> bool {
+        match &self.dense {
+            Some(d) => {
+                s.v.iter_mut().for_each(|v| *v = 0.0);
+                d.phi.apply_acc(1.0, r, &mut s.v);
+                r.copy_from_slice(&s.v);
+                true
+            }
+            None => false,
+        }
     }
 }
 

@@ -696,8 +696,8 @@ impl Observer {
         let zoh = st.zoh.as_mut().expect("finite-time work space");
         st.ft_w.copy_from_slice(f_o.as_slice());
         self.l_op.apply_acc(1.0, st.ey.as_slice(), &mut st.ft_w);
-        zoh_advance(plant, ft.taylor, dt, st.x_tilde.as_mut_slice(), &st.ft_w, zoh);
-        if st.ft_active {
+        ft.advance(plant, dt, st.x_tilde.as_mut_slice(), &st.ft_w, zoh);
+        if st.ft_active && !ft.dense_phi(&mut st.ft_rhat, zoh) {
             plant.c_into(&st.ft_rhat, &mut st.ft_ey);
             st.ft_w.iter_mut().for_each(|v| *v = 0.0);
             self.l_op.apply_acc(-1.0, &st.ft_ey, &mut st.ft_w);

@@ -6,10 +6,9 @@
 //!
 //! Every figure is over the whole run [0, T] (T = 2) of `testing::suite_case(i, 2.0)`: the
 //! min-max design from the true x(0), γ random within q.
-use oism_design::simulate::{simulate_with, Promise, SimOptions, Trajectory};
-use oism_design::testing::suite_case;
+use oism_design::simulate::{simulate_with, SimOptions, Trajectory};
+use oism_design::testing::{suite_case, suite_options};
 use oism_design::tuning::{Bound, ControllerSpec, InjectionKind};
-use oism_design::CostWeights;
 
 const T: f64 = 2.0;
 
@@ -71,30 +70,7 @@ fn measure(i: usize, name: &str, dt: f64, noise: f64, plant_error: f64) -> Optio
             return None;
         }
     };
-    let true_plant = (plant_error > 0.0).then(|| {
-        let mut blocks = oism_design::tuning::plant_blocks(&case.system);
-        let mut k = 0usize;
-        for b in &mut blocks {
-            for v in b.a.iter_mut().chain(b.b.iter_mut()) {
-                k += 1;
-                *v *= 1.0 + plant_error * if k % 3 == 0 { -1.0 } else { 1.0 };
-            }
-        }
-        oism_core::StackedPlant::new(blocks).unwrap()
-    });
-    let opts = SimOptions {
-        horizon: Some(T),
-        costs: Some(CostWeights::from_system(&case.system, Some(&des))),
-        noise,
-        noise_seed: 7 + i as u64,
-        promise: Some(Promise {
-            q: Some(case.q),
-            mu: Some(case.mu),
-            x0: Some(des.x0.as_slice().to_vec()),
-        }),
-        true_plant,
-        ..Default::default()
-    };
+    let opts = suite_options(&case, &des, T, noise, plant_error).ok()?;
     let of = simulate_with(&ctrl, case.x0.as_slice(), &case.gamma, &opts).ok()?;
     let fs = simulate_with(
         &ctrl,

@@ -257,3 +257,45 @@ pub fn suite_case(index: usize, horizon: f64) -> (SuiteCase, crate::MinMaxDesign
         );
     }
 }
+
+/// The stacked plant with every entry of A and B off by `rel` relative (signs fixed: every third
+/// entry down, the others up), for model-error studies (`SimOptions::true_plant`).
+pub fn perturbed_plant(sys: &MultiPlant, rel: f64) -> Result<oism_core::StackedPlant> {
+    let mut blocks = crate::tuning::plant_blocks(sys);
+    let mut k = 0usize;
+    for b in &mut blocks {
+        for v in b.a.iter_mut().chain(b.b.iter_mut()) {
+            k += 1;
+            *v *= 1.0 + rel * if k % 3 == 0 { -1.0 } else { 1.0 };
+        }
+    }
+    oism_core::StackedPlant::new(blocks)
+}
+
+/// The simulation options of a suite run: the horizon, the design's costs and promise (q, μ,
+/// its x(0)), output noise `noise` (seeded by the case), and a plant off by `plant_error`.
+pub fn suite_options(
+    case: &SuiteCase,
+    des: &crate::MinMaxDesign,
+    horizon: f64,
+    noise: f64,
+    plant_error: f64,
+) -> Result<crate::simulate::SimOptions> {
+    Ok(crate::simulate::SimOptions {
+        horizon: Some(horizon),
+        costs: Some(crate::CostWeights::from_system(&case.system, Some(des))),
+        noise,
+        noise_seed: 7 + case.index as u64,
+        promise: Some(crate::simulate::Promise {
+            q: Some(case.q),
+            mu: Some(case.mu),
+            x0: Some(des.x0.as_slice().to_vec()),
+        }),
+        true_plant: if plant_error > 0.0 {
+            Some(perturbed_plant(&case.system, plant_error)?)
+        } else {
+            None
+        },
+        ..Default::default()
+    })
+}

@@ -10,10 +10,10 @@
 //! The table is printed (`cargo test -p oism-design --test output_feedback -- --nocapture`);
 //! docs/observer.md quotes it. The dt = 1e-5 subset is in the release suite
 //! (`cargo test --release -p oism-design --test output_feedback -- --ignored`).
-use oism_design::simulate::{simulate_with, Promise, SimOptions, Summary};
-use oism_design::testing::{suite_case, SuiteCase};
+use oism_design::simulate::{simulate_with, SimOptions, Summary};
+use oism_design::testing::{suite_case, suite_options, SuiteCase};
 use oism_design::tuning::{Bound, ControllerSpec};
-use oism_design::{CostWeights, MinMaxDesign};
+use oism_design::MinMaxDesign;
 
 const HORIZON: f64 = 2.0;
 
@@ -30,31 +30,9 @@ fn run(i: usize, dt: f64, noise: f64, plant_error: f64) -> Row {
     let mut spec = ControllerSpec::new(Bound::Constant(case.q), case.mu, dt);
     spec.noise = noise;
     let (ctrl, gains) = spec.from_design(&des).expect("the default controller builds");
-    let true_plant = (plant_error > 0.0).then(|| {
-        // Every entry of A and B off by `plant_error` relative, with fixed signs.
-        let mut blocks = oism_design::tuning::plant_blocks(&case.system);
-        let mut k = 0usize;
-        for b in &mut blocks {
-            for v in b.a.iter_mut().chain(b.b.iter_mut()) {
-                k += 1;
-                *v *= 1.0 + plant_error * if k % 3 == 0 { -1.0 } else { 1.0 };
-            }
-        }
-        oism_core::StackedPlant::new(blocks).expect("the perturbed plant is well posed")
-    });
     let opts = SimOptions {
-        horizon: Some(HORIZON),
         record_every: 1 << 30,
-        costs: Some(CostWeights::from_system(&case.system, Some(&des))),
-        noise,
-        noise_seed: 7 + i as u64,
-        promise: Some(Promise {
-            q: Some(case.q),
-            mu: Some(case.mu),
-            x0: Some(des.x0.as_slice().to_vec()),
-        }),
-        true_plant,
-        ..Default::default()
+        ..suite_options(&case, &des, HORIZON, noise, plant_error).expect("the perturbed plant is well posed")
     };
     let of = simulate_with(&ctrl, case.x0.as_slice(), &case.gamma, &opts).unwrap();
     let fs = simulate_with(
