@@ -52,7 +52,7 @@ pub struct Window {
     pub floor: f64,
     /// While its estimate is in use, `|e_y − C r̂|` above this means the data contradict the
     /// model (model error, noise beyond the design): the estimate is dropped and x̂ falls back
-    /// to the prior x̃ until the next window (∞: never checked).
+    /// to the prior x̃ for the rest of the run (∞: never checked).
     #[cfg_attr(
         feature = "serde",
         serde(default = "infinite", deserialize_with = "null_is_infinite")

@@ -604,9 +604,10 @@ impl Observer {
             }
             if st.ft_active {
                 // The data against the estimate: |e_y − C r̂| beyond the window's tolerance
-                // drops it (x̂ = x̃ until the next window; the loop's β covers the prior then).
+                // drops it (x̂ = x̃ for the rest of the run; the loop's β covers the prior then).
+                // Checked at the points of the window in use (every Δ samples).
                 let tol = ft.residual_tol(st.ft_window);
-                if tol.is_finite() {
+                if tol.is_finite() && st.k % ft.windows()[st.ft_window].spec.spacing == 0 {
                     plant.c_into(&st.ft_rhat, &mut st.ft_ey);
                     let res: f64 = st
                         .ft_ey

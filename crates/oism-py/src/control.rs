@@ -508,11 +508,13 @@ fn with_config(mut g: Value, ctrl: &Controller) -> Value {
 /// The closed-loop controller: OISM + hierarchical observer + the min-max LQ schedule of a design,
 /// tuned for a sample time dt, a bound q ≥ |γ(t)| (A2) and μ ≥ |x_a(0)| (A3).
 ///
-/// ``gains``: ``"auto"`` (the measured defaults of docs/observer.md), ``"paper"`` (the paper's
-/// realisation: first-order filter, τ = √dt, constant gains, paper coordinates, unit vector), or
-/// a dict of overrides — ``preset`` ("auto"/"paper", the base), ``beta``, ``M`` (one profile or
-/// one per level), ``L`` (n̄×p̄), ``tau``, ``filter_order``, ``injection`` ("auto", "unit_vector",
-/// "super_twisting", "differentiator"), ``coordinates`` ("sliding_compensated", "paper"),
+/// ``gains``: ``"auto"`` (the finite-time observer of docs/observer.md: the estimate converges
+/// by a designed ``t_c`` ≤ 0.05 T, projected onto the a-priori bound ``b(t)``, with a β that
+/// covers it), ``"paper"`` (the paper's realisation: first-order filter, τ = √dt, constant
+/// gains, paper coordinates, unit vector), or a dict of overrides — ``preset`` ("auto"/"paper",
+/// the base), ``t_c`` (seconds), ``noise`` (the output noise σ that t_c is designed for),
+/// ``beta``, ``M`` (one profile or one per level), ``L`` (n̄×p̄), ``tau``, ``filter_order``,
+/// ``injection`` ("auto", "finite_time", "unit_vector", "super_twisting", "differentiator"), ``coordinates`` ("sliding_compensated", "paper"),
 /// ``bound`` ("envelope", "lyapunov"), ``time_varying``, ``lag_compensation``, ``delta_term``,
 /// ``eps_s``, ``beta_margin``, ``m_margin``, ``m_floor``, ``kappa``, ``eta``, ``st_alpha``,
 /// ``st_lambda``, ``lipschitz``, ``divergence_limit``. A gain profile is a number (constant),
