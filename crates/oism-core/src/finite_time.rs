@@ -80,7 +80,6 @@ fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> core::result::Res
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
 }
 
-
 /// The sampled error model `r_{k+1} = Φ r_k` of the loop, built once.
 #[derive(Debug, Clone)]
 pub struct ErrorModel {
@@ -177,7 +176,10 @@ impl ErrorModel {
             phi.column_mut(i).copy_from_slice(&x);
         }
         if !num::all_finite(&phi) {
-            return Err(Error::value(NAME, "the sampled error transition Φ is not finite"));
+            return Err(Error::value(
+                NAME,
+                "the sampled error transition Φ is not finite",
+            ));
         }
         // J = dt Σ_j (Ã dt)^j / (j+2)! · Ã B, column by column with the structured products.
         let atb = plant.a_tilde_b();
@@ -245,7 +247,10 @@ impl ErrorModel {
             blk = &blk * &step;
         }
         let Some(svd) = num::svd(&psi, true, true) else {
-            return Err(Error::value(NAME, "the SVD of the window's output map failed"));
+            return Err(Error::value(
+                NAME,
+                "the SVD of the window's output map failed",
+            ));
         };
         let smax = svd.singular_values.max();
         let smin = svd.singular_values.min();
@@ -265,7 +270,10 @@ impl ErrorModel {
             .map_err(|_| Error::value(NAME, "pseudo-inverse of the window's output map failed"))?;
         let nmat = power(&self.phi, window) * pinv;
         if !num::all_finite(&nmat) {
-            return Err(Error::value(NAME, "the window's estimator gains are not finite"));
+            return Err(Error::value(
+                NAME,
+                "the window's estimator gains are not finite",
+            ));
         }
         Ok(WindowGains {
             spec: w,
@@ -319,14 +327,29 @@ impl FiniteTime {
         if windows.windows(2).any(|w| w[1].window <= w[0].window) {
             return Err(Error::value(NAME, "the windows must lengthen strictly"));
         }
-        if windows.iter().any(|w| !(w.residual_tol > 0.0 && w.error_bound > 0.0)) {
-            return Err(Error::value(NAME, "a window's residual_tol must be > 0 (∞: no check)"));
+        if windows
+            .iter()
+            .any(|w| !(w.residual_tol > 0.0 && w.error_bound > 0.0))
+        {
+            return Err(Error::value(
+                NAME,
+                "a window's residual_tol must be > 0 (∞: no check)",
+            ));
         }
-        if windows.iter().any(|w| !(w.floor.is_finite() && w.floor >= 0.0)) {
-            return Err(Error::value(NAME, "a window's floor must be finite and >= 0"));
+        if windows
+            .iter()
+            .any(|w| !(w.floor.is_finite() && w.floor >= 0.0))
+        {
+            return Err(Error::value(
+                NAME,
+                "a window's floor must be finite and >= 0",
+            ));
         }
         if windows.last().is_some_and(|w| w.window == 0) {
-            return Err(Error::value(NAME, "the last window needs at least one sample"));
+            return Err(Error::value(
+                NAME,
+                "the last window needs at least one sample",
+            ));
         }
         let model = ErrorModel::new(plant, l_gain, dt)?;
         let windows = windows
@@ -457,7 +480,14 @@ impl FiniteTime {
 impl FiniteTime {
     /// `x ← e^{Ã dt} x + Γ w` (w held); dense below [`DENSE_BELOW`] states, else by Horner.
     #[inline]
-    pub(crate) fn advance(&self, plant: &StackedPlant, dt: f64, x: &mut [f64], w: &[f64], s: &mut ZohScratch) {
+    pub(crate) fn advance(
+        &self,
+        plant: &StackedPlant,
+        dt: f64,
+        x: &mut [f64],
+        w: &[f64],
+        s: &mut ZohScratch,
+    ) {
         match &self.dense {
             Some(d) => {
                 s.v.iter_mut().for_each(|v| *v = 0.0);

@@ -223,8 +223,7 @@ impl ObserverConfig {
             self.injection,
             Injection::Differentiator { .. } | Injection::FiniteTime { .. }
         );
-        if self.lag_compensation && self.filter_order < 2 && !no_filter
-        {
+        if self.lag_compensation && self.filter_order < 2 && !no_filter {
             return Err(Error::value(
                 "observer.lag_compensation",
                 "needs filter_order >= 2",
@@ -580,8 +579,8 @@ impl Observer {
                     // Two estimates farther apart than their designed bounds allow: the data
                     // contradict the model, so neither is trusted again.
                     // Only checked windows (a finite residual tolerance) take part.
-                    let checked = ft.residual_tol(st.ft_window).is_finite()
-                        && ft.residual_tol(i).is_finite();
+                    let checked =
+                        ft.residual_tol(st.ft_window).is_finite() && ft.residual_tol(i).is_finite();
                     let consistent = !st.ft_active || !checked || {
                         let d2: f64 = st
                             .ft_new
@@ -607,7 +606,7 @@ impl Observer {
                 // drops it (x̂ = x̃ for the rest of the run; the loop's β covers the prior then).
                 // Checked at the points of the window in use (every Δ samples).
                 let tol = ft.residual_tol(st.ft_window);
-                if tol.is_finite() && st.k % ft.windows()[st.ft_window].spec.spacing == 0 {
+                if tol.is_finite() && st.k.is_multiple_of(ft.windows()[st.ft_window].spec.spacing) {
                     plant.c_into(&st.ft_rhat, &mut st.ft_ey);
                     let res: f64 = st
                         .ft_ey
@@ -615,7 +614,8 @@ impl Observer {
                         .zip(st.ey.as_slice())
                         .map(|(c, e)| (e - c) * (e - c))
                         .sum::<f64>();
-                    if !(num::sqrt(res) <= tol) {
+                    let res = num::sqrt(res);
+                    if res.is_nan() || res > tol {
                         st.ft_active = false;
                         st.ft_fallback = true;
                         st.ft_fallback_at = Some(st.k);

@@ -132,7 +132,10 @@ fn row(label: &str, ms: &[M]) {
         .iter()
         .filter(|m| {
             m.e0 <= 1.0
-                && m.t1 <= m.t_c.max(1e-300).max(if m.t_c == 0.0 { 0.05 * T } else { 0.0 })
+                && m.t1
+                    <= m.t_c
+                        .max(1e-300)
+                        .max(if m.t_c == 0.0 { 0.05 * T } else { 0.0 })
                 && m.s_ratio <= 5.0
                 && m.margin >= 0.0
                 && m.cost <= 1.02

@@ -392,7 +392,11 @@ impl PlantSim {
     }
 
     /// As [`Self::new`], with true plants that differ from the controller's model (same sizes).
-    pub fn with_plant(ctrl: &Controller, plant: &oism_core::StackedPlant, x0: &[f64]) -> Result<Self> {
+    pub fn with_plant(
+        ctrl: &Controller,
+        plant: &oism_core::StackedPlant,
+        x0: &[f64],
+    ) -> Result<Self> {
         let n = plant.n();
         if n != ctrl.n() || plant.p() != ctrl.p() || plant.m() != ctrl.m() {
             return Err(Error::shape(
@@ -865,7 +869,13 @@ pub fn simulate_with(
     let gca_rm = oism_core::num::row_major(plant.gca());
     let prior_error = {
         let xt = opts.x_tilde0.clone().unwrap_or_else(|| vec![0.0; n]);
-        oism_core::num::norm(&x0_true.iter().zip(&xt).map(|(a, b)| a - b).collect::<Vec<_>>())
+        oism_core::num::norm(
+            &x0_true
+                .iter()
+                .zip(&xt)
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+        )
     };
     let mut max_err_b: Option<f64> = bound.as_ref().map(|_| 0.0);
     let mut min_margin = f64::INFINITY;
@@ -1075,13 +1085,14 @@ fn checks(
     diverged: bool,
 ) -> Vec<Check> {
     let mut out = vec![];
-    let check = |name: &str, passed: Option<bool>, value: f64, threshold: f64, detail: String| Check {
-        name: name.into(),
-        passed,
-        value: value.is_finite().then_some(value),
-        threshold: threshold.is_finite().then_some(threshold),
-        detail,
-    };
+    let check =
+        |name: &str, passed: Option<bool>, value: f64, threshold: f64, detail: String| Check {
+            name: name.into(),
+            passed,
+            value: value.is_finite().then_some(value),
+            threshold: threshold.is_finite().then_some(threshold),
+            detail,
+        };
     if diverged {
         out.push(check(
             "diverged",
@@ -1127,7 +1138,9 @@ fn checks(
         ));
     }
     // Output noise enters s = G y + σ directly: its own part, 6σ‖G‖√p̄, is allowed on top.
-    let noise_s = 6.0 * opts.noise * oism_core::num::norm(ctrl.plant().g().as_slice())
+    let noise_s = 6.0
+        * opts.noise
+        * oism_core::num::norm(ctrl.plant().g().as_slice())
         * (ctrl.p() as f64).sqrt();
     let ratio = sm.max_abs_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);
     let allowed = SLIDING_TOL + noise_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);
@@ -1139,7 +1152,11 @@ fn checks(
         format!(
             "max|s| / (max β·dt) over the run (min β − |γ| − |GCA(x − x̂)| = {:.3e}{})",
             sm.min_sliding_margin,
-            if opts.noise > 0.0 { "; the output noise's own part of s allowed" } else { "" }
+            if opts.noise > 0.0 {
+                "; the output noise's own part of s allowed"
+            } else {
+                ""
+            }
         ),
     ));
     let des_x0 = opts.promise.as_ref().and_then(|p| p.x0.as_ref());
@@ -1166,7 +1183,8 @@ fn checks(
             None,
             f64::NAN,
             COST_TOL,
-            "not applicable: the design's cost is promised from its own x(0) over its horizon".into(),
+            "not applicable: the design's cost is promised from its own x(0) over its horizon"
+                .into(),
         )),
     }
     let promise = opts.promise.clone().unwrap_or_default();

@@ -141,7 +141,12 @@ pub struct SuiteCase {
 /// Sizes for a target observability index: `p_a`, `n_a` per plant with
 /// `p̄ + (l−1)(p̄−m) < n̄ ≤ p̄ + l(p̄−m)` (each level after the first adds at most p̄ − m rows,
 /// since `C Ã = (I − C B G) C A`), so that a generic system has index l exactly.
-fn suite_sizes(rng: &mut SplitMix64, np: usize, m: usize, l: usize) -> Option<(Vec<usize>, Vec<usize>)> {
+fn suite_sizes(
+    rng: &mut SplitMix64,
+    np: usize,
+    m: usize,
+    l: usize,
+) -> Option<(Vec<usize>, Vec<usize>)> {
     for _ in 0..200 {
         let pa: Vec<usize> = (0..np).map(|_| 1 + (rng.next_u64() % 2) as usize).collect();
         let p: usize = pa.iter().sum();
@@ -233,7 +238,7 @@ pub fn suite_case(index: usize, horizon: f64) -> (SuiteCase, crate::MinMaxDesign
                 r[..mm * nn].iter().map(|v| v * v).sum::<f64>().sqrt()
             })
             .fold(0.0, f64::max);
-        if !(kmax <= 30.0) {
+        if kmax.is_nan() || kmax > 30.0 {
             continue;
         }
         let amp = q / (m as f64).sqrt();
@@ -266,7 +271,7 @@ pub fn perturbed_plant(sys: &MultiPlant, rel: f64) -> Result<oism_core::StackedP
     for b in &mut blocks {
         for v in b.a.iter_mut().chain(b.b.iter_mut()) {
             k += 1;
-            *v *= 1.0 + rel * if k % 3 == 0 { -1.0 } else { 1.0 };
+            *v *= 1.0 + rel * if k.is_multiple_of(3) { -1.0 } else { 1.0 };
         }
     }
     oism_core::StackedPlant::new(blocks)

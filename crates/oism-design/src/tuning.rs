@@ -891,7 +891,14 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     // The finite-time window (its estimate is used from t_c on).
     let ft = if injection == InjectionKind::FiniteTime {
         Some(choose_window(
-            sys, &l_gain, spec, horizon, &b, r0, l, &mut overridden,
+            sys,
+            &l_gain,
+            spec,
+            horizon,
+            &b,
+            r0,
+            l,
+            &mut overridden,
         )?)
     } else {
         None
@@ -1104,9 +1111,10 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         overridden,
         b,
         t_c: ft.as_ref().map_or(0.0, |w| w.t_c),
-        t_c_rule: ft
-            .as_ref()
-            .map_or_else(|| "none (not the finite-time observer)".into(), |w| w.rule.clone()),
+        t_c_rule: ft.as_ref().map_or_else(
+            || "none (not the finite-time observer)".into(),
+            |w| w.rule.clone(),
+        ),
         window: ft.as_ref().map_or(0, |w| w.window),
         window_spacing: ft.as_ref().map_or(0, |w| w.spacing),
         window_points: ft.as_ref().map_or(0, |w| w.points),
@@ -1246,7 +1254,11 @@ pub fn choose_window(
     let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
         // Δ first (the fewest samples between points that keeps S ≤ max_points), then K
         // rounded up to a multiple of it: windows of any length, not only multiples of 100.
-        let spacing = if k == 0 { 1 } else { k.div_ceil(max_points - 1).max(1) };
+        let spacing = if k == 0 {
+            1
+        } else {
+            k.div_ceil(max_points - 1).max(1)
+        };
         let window = spacing * k.div_ceil(spacing);
         let points = window / spacing + 1;
         let g = model.window(W {
@@ -1275,7 +1287,10 @@ pub fn choose_window(
         if w.rank < n {
             return Err(Error::value(
                 "t_c",
-                format!("a window of {} samples does not determine the state", w.window),
+                format!(
+                    "a window of {} samples does not determine the state",
+                    w.window
+                ),
             ));
         }
         Ok(w)

@@ -29,10 +29,13 @@ fn run(i: usize, dt: f64, noise: f64, plant_error: f64) -> Row {
     let (case, des): (SuiteCase, MinMaxDesign) = suite_case(i, HORIZON);
     let mut spec = ControllerSpec::new(Bound::Constant(case.q), case.mu, dt);
     spec.noise = noise;
-    let (ctrl, gains) = spec.from_design(&des).expect("the default controller builds");
+    let (ctrl, gains) = spec
+        .from_design(&des)
+        .expect("the default controller builds");
     let opts = SimOptions {
         record_every: 1 << 30,
-        ..suite_options(&case, &des, HORIZON, noise, plant_error).expect("the perturbed plant is well posed")
+        ..suite_options(&case, &des, HORIZON, noise, plant_error)
+            .expect("the perturbed plant is well posed")
     };
     let of = simulate_with(&ctrl, case.x0.as_slice(), &case.gamma, &opts).unwrap();
     let fs = simulate_with(
@@ -45,7 +48,10 @@ fn run(i: usize, dt: f64, noise: f64, plant_error: f64) -> Row {
         },
     )
     .unwrap();
-    assert!(of.diverged.is_none() && fs.diverged.is_none(), "case {i} diverged");
+    assert!(
+        of.diverged.is_none() && fs.diverged.is_none(),
+        "case {i} diverged"
+    );
     Row {
         case,
         of: of.summary,
@@ -89,7 +95,10 @@ fn targets(rows: &[Row], cost: bool) -> Vec<String> {
         let (i, s) = (r.case.index, &r.of);
         let mut fail = |what: String| bad.push(format!("case {i}: {what}"));
         if s.initial_error > s.prior_error * (1.0 + 1e-12) {
-            fail(format!("|x − x̂(0)| = {} > prior {}", s.initial_error, s.prior_error));
+            fail(format!(
+                "|x − x̂(0)| = {} > prior {}",
+                s.initial_error, s.prior_error
+            ));
         }
         let eb = s.max_error_over_bound.unwrap_or(f64::INFINITY);
         if eb > 1.0 {
@@ -103,7 +112,10 @@ fn targets(rows: &[Row], cost: bool) -> Vec<String> {
             fail(format!("|x − x̂| / max|x| = {conv:.3e} after t_c"));
         }
         if s.min_sliding_margin < 0.0 {
-            fail(format!("β − |γ| − |GCA e| = {:.3e} < 0", s.min_sliding_margin));
+            fail(format!(
+                "β − |γ| − |GCA e| = {:.3e} < 0",
+                s.min_sliding_margin
+            ));
         }
         // max|s| ≤ 5 max β dt (plus the output noise's own part of s, when there is noise).
         let sliding = s.checks.iter().find(|c| c.name == "sliding_kept").unwrap();
@@ -117,7 +129,10 @@ fn targets(rows: &[Row], cost: bool) -> Vec<String> {
         if cost {
             let (w, f) = (s.worst_cost.unwrap(), r.fs.worst_cost.unwrap());
             if w > 1.02 * r.value || w > 1.02 * f {
-                fail(format!("worst {w:.6} against V* {:.6} and full state {f:.6}", r.value));
+                fail(format!(
+                    "worst {w:.6} against V* {:.6} and full state {f:.6}",
+                    r.value
+                ));
             }
             if s.failed_checks().count() > 0 {
                 let names: Vec<_> = s.failed_checks().map(|c| c.name.clone()).collect();
@@ -174,5 +189,9 @@ fn noise_and_model_error_keep_the_prior_and_the_sliding_mode() {
         // Convergence to 1 % is not promised under noise or model error beyond the design.
         .filter(|b| !b.contains("after t_c") && !b.contains("t_c ="))
         .collect();
-    assert!(bad.is_empty(), "targets 1 and 3 missed:\n{}", bad.join("\n"));
+    assert!(
+        bad.is_empty(),
+        "targets 1 and 3 missed:\n{}",
+        bad.join("\n")
+    );
 }

@@ -451,14 +451,20 @@ pub fn tuning(
             "t_c" => {
                 let t = number(v, name)?;
                 if !(t.is_finite() && t > 0.0) {
-                    return Err(Error::value(name, format!("must be finite and > 0, got {t}")));
+                    return Err(Error::value(
+                        name,
+                        format!("must be finite and > 0, got {t}"),
+                    ));
                 }
                 spec.t_c = Some(t);
             }
             "noise" => {
                 let s = number(v, name)?;
                 if !(s.is_finite() && s >= 0.0) {
-                    return Err(Error::value(name, format!("must be finite and >= 0, got {s}")));
+                    return Err(Error::value(
+                        name,
+                        format!("must be finite and >= 0, got {s}"),
+                    ));
                 }
                 spec.noise = s;
             }
