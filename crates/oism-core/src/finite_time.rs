@@ -432,9 +432,11 @@ impl FiniteTime {
     }
 
     /// At sample k: `acc_i += N_j e_y` for every window i with a point at k. A window that
-    /// completes at k writes its estimate to `rhat` (true is returned). The last window repeats
-    /// with its own period from then on (the model is time-invariant, so the same gains estimate
-    /// r at the end of every later window): the estimate never ages by more than one window.
+    /// completes at k writes its estimate to `rhat` (its index is returned). The last window
+    /// repeats with its own period from then on (the model is time-invariant, so the same gains
+    /// estimate r at the end of every later window): the estimate never ages by more than one
+    /// window. `clock` follows the last window's period with counters (no division per
+    /// sample); it must start at [`PeriodClock::default`] at k = 0 and see every sample.
     #[inline]
     pub(crate) fn accumulate(
         &self,
@@ -442,38 +444,67 @@ impl FiniteTime {
         ey: &[f64],
         acc: &mut [f64],
         rhat: &mut [f64],
+        clock: &mut PeriodClock,
     ) -> Option<usize> {
         let nw = self.windows.len();
         let n = rhat.len();
         let ey = &ey[..self.p];
         let mut done = None;
-        for (i, w) in self.windows.iter().enumerate() {
+        // The early windows: only while k ≤ K_i (a comparison first, the division after).
+        for (i, w) in self.windows.iter().enumerate().take(nw.saturating_sub(1)) {
             let (kw, d) = (w.spec.window, w.spec.spacing);
-            let a = &mut acc[i * n..(i + 1) * n];
-            let local = if i + 1 == nw && kw > 0 {
-                k % kw
-            } else if k <= kw {
-                k
-            } else {
-                continue;
-            };
-            if local % d != 0 {
+            if k > kw || k % d != 0 {
                 continue;
             }
-            if local == 0 && k > 0 {
-                // The end of a period of the last window: finish it, then start the next.
+            let a = &mut acc[i * n..(i + 1) * n];
+            num::mat_vec_acc(1.0, &w.blocks[k / d], ey, a);
+            if k == kw {
+                rhat.copy_from_slice(a);
+                done = Some(i);
+            }
+        }
+        let Some(w) = self.windows.last() else {
+            return done;
+        };
+        let i = nw - 1;
+        let a = &mut acc[i * n..(i + 1) * n];
+        clock.at_point = clock.sub == 0;
+        if clock.at_point {
+            if clock.point == 0 && k > 0 {
+                // The end of a period: finish it, then start the next.
                 num::mat_vec_acc(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
                 rhat.copy_from_slice(a);
                 a.iter_mut().for_each(|v| *v = 0.0);
                 done = Some(i);
             }
-            num::mat_vec_acc(1.0, &w.blocks[local / d], ey, a);
-            if local == kw {
-                rhat.copy_from_slice(a);
-                done = Some(i);
+            num::mat_vec_acc(1.0, &w.blocks[clock.point], ey, a);
+        }
+        clock.tick(w.spec.spacing, w.blocks.len() - 1);
+        done
+    }
+}
+
+/// Position within the last window's period: the point index and the samples since it.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct PeriodClock {
+    pub(crate) point: usize,
+    pub(crate) sub: usize,
+    /// The last sample accumulated was one of the last window's points.
+    pub(crate) at_point: bool,
+}
+
+impl PeriodClock {
+    /// Advances one sample for a window of `intervals` intervals of `spacing` samples.
+    #[inline]
+    fn tick(&mut self, spacing: usize, intervals: usize) {
+        self.sub += 1;
+        if self.sub == spacing {
+            self.sub = 0;
+            self.point += 1;
+            if self.point == intervals {
+                self.point = 0;
             }
         }
-        done
     }
 }
 

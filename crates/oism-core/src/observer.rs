@@ -58,7 +58,7 @@
 //! All updates are one explicit Euler step per sample (spec §5, step 4).
 use crate::error::{Error, Result};
 pub use crate::finite_time::Window;
-use crate::finite_time::{zoh_advance, FiniteTime, ZohScratch};
+use crate::finite_time::{zoh_advance, FiniteTime, PeriodClock, ZohScratch};
 use crate::gains::Profile;
 use crate::model::StackedPlant;
 use crate::num;
@@ -312,6 +312,7 @@ pub struct ObserverState {
     pub(crate) ft_fallback: bool,
     ft_fallback_at: Option<usize>,
     ft_new: alloc::vec::Vec<f64>,
+    ft_clock: PeriodClock,
     ft_w: alloc::vec::Vec<f64>,
     ft_ey: alloc::vec::Vec<f64>,
     /// s of the previous sample and the difference (finite-time only).
@@ -504,6 +505,7 @@ impl Observer {
             ft_fallback: false,
             ft_fallback_at: None,
             ft_new: vec![0.0; if self.finite.is_some() { n } else { 0 }],
+            ft_clock: PeriodClock::default(),
             ft_w: vec![0.0; if self.finite.is_some() { n } else { 0 }],
             ft_ey: vec![0.0; if self.finite.is_some() { p } else { 0 }],
             ft_s_prev: vec![0.0; if self.finite.is_some() { m } else { 0 }],
@@ -574,7 +576,13 @@ impl Observer {
             .as_mut_slice()
             .copy_from_slice(st.x_tilde.as_slice());
         if let Some(ft) = &self.finite {
-            if let Some(i) = ft.accumulate(st.k, st.ey.as_slice(), &mut st.ft_acc, &mut st.ft_new) {
+            if let Some(i) = ft.accumulate(
+                st.k,
+                st.ey.as_slice(),
+                &mut st.ft_acc,
+                &mut st.ft_new,
+                &mut st.ft_clock,
+            ) {
                 if !st.ft_fallback {
                     // Two estimates farther apart than their designed bounds allow: the data
                     // contradict the model, so neither is trusted again.
@@ -604,9 +612,9 @@ impl Observer {
             if st.ft_active {
                 // The data against the estimate: |e_y − C r̂| beyond the window's tolerance
                 // drops it (x̂ = x̃ for the rest of the run; the loop's β covers the prior then).
-                // Checked at the points of the window in use (every Δ samples).
+                // Checked at the last window's points (every Δ samples).
                 let tol = ft.residual_tol(st.ft_window);
-                if tol.is_finite() && st.k.is_multiple_of(ft.windows()[st.ft_window].spec.spacing) {
+                if tol.is_finite() && st.ft_clock.at_point {
                     plant.c_into(&st.ft_rhat, &mut st.ft_ey);
                     let res: f64 = st
                         .ft_ey
