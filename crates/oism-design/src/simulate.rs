@@ -867,6 +867,12 @@ pub fn simulate_with(
     };
     let bound = ctrl.observer().finite_time().map(|f| f.bound().clone());
     let gca_rm = oism_core::num::row_major(plant.gca());
+    let gca_f = plant.gca().norm();
+    let b_min = bound.as_ref().map_or(0.0, |b| match b {
+        oism_core::Profile::Constant(c) => *c,
+        oism_core::Profile::Exp { c0, c1, .. } => c0 + c1.min(0.0),
+        oism_core::Profile::Table(t) => t.values.iter().copied().fold(f64::INFINITY, f64::min),
+    });
     let prior_error = {
         let xt = opts.x_tilde0.clone().unwrap_or_else(|| vec![0.0; n]);
         oism_core::num::norm(
@@ -968,13 +974,20 @@ pub fn simulate_with(
         if t >= t_c - 1e-9 * dt {
             converged_error = converged_error.max(en);
         }
+        // b(t) ≥ min b: the table is read only when the sample could set a new maximum.
         if let (Some(b), Some(mb)) = (&bound, max_err_b.as_mut()) {
-            *mb = mb.max(en / (2.0 * b.eval(t)));
+            if !(en <= *mb * 2.0 * b_min) {
+                *mb = mb.max(en / (2.0 * b.eval(t)));
+            }
         }
         let gn = oism_core::num::norm(&g);
         max_gamma = max_gamma.max(gn);
-        oism_core::num::mat_vec(&gca_rm, &err, &mut gerr);
-        min_margin = min_margin.min(st.beta() - gn - oism_core::num::norm(&gerr));
+        // |GCA e| ≤ ‖GCA‖_F |e|: the product only when the sample could set a new minimum.
+        let slack = st.beta() - gn;
+        if !(slack - gca_f * en >= min_margin) {
+            oism_core::num::mat_vec(&gca_rm, &err, &mut gerr);
+            min_margin = min_margin.min(slack - oism_core::num::norm(&gerr));
+        }
         if settled {
             sm.settled_error = sm.settled_error.max(en);
             let gap: f64 = st
