@@ -265,7 +265,15 @@ impl PyTrajectory {
     /// t ≥ settle_time), `settled_error_per_plant`, `settled_u0_gap` (max |u0(x̂) − u0(x)|
     /// for t ≥ settle_time), `settle_tol`, `settling_time` (None if never settled), `costs`,
     /// `worst_cost`, `designed_costs`, `designed_value`, `cost_rel_error` (achieved/designed
-    /// − 1), `worst_cost_rel_error` (worst/value − 1), `diverged`.
+    /// − 1), `worst_cost_rel_error` (worst/value − 1), `diverged`; over the whole run:
+    /// `t_c` (the designed convergence time, or 0.05 T when `t_c_designed` is False),
+    /// `converged_error` (max |x − x̂| for t ≥ t_c), `initial_error` (|x(0) − x̂(0)|),
+    /// `prior_error` (|x(0) − x̃(0)|), `max_error_over_bound` (max |x − x̂| / 2 b(t), the
+    /// finite-time observer only), `min_sliding_margin` (min β − |γ| − |GCA(x − x̂)|),
+    /// `max_gamma`; and `checks`, a list of dicts `name`, `passed` (True, False or None when
+    /// not applicable), `value`, `threshold`, `detail`: `estimate_converged`, `sliding_kept`,
+    /// `cost`, `gamma_within_q`, `x0_within_mu`, `horizon_within_design` (and `diverged`,
+    /// `estimate_consistent` when they fail). See docs/observer.md.
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         py.import("copy")?
             .call_method1("deepcopy", (self.summary.bind(py),))
@@ -452,6 +460,8 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// loop with a built-in γ); its exception becomes `InvalidValueError(name="gamma")`
 /// (the original chained as `__cause__`), a wrong length a `ShapeError`. `T`: final time
 /// (default the design horizon). `full_state`: feed the controller the true state (baseline).
+/// `noise`: the standard deviation of white Gaussian noise added to every output sample the
+/// controller sees (seeded by `noise_seed`; the recorded `y` and the costs are the plant's).
 /// `record_every`: keep every k-th sample (and the last); summary numbers use every sample.
 /// `settle_time` (default T/2) starts the window of `settled_error`; `settle_tol` (default 5 %
 /// of max |x|) defines `settling_time`. A diverging loop raises `DivergenceError` with the
