@@ -80,7 +80,7 @@ def test_output_noise_is_seeded_and_checked(ctrl: oism.Controller, des: oism.Min
     clean = oism.simulate(ctrl, des.x0, T=0.2)
     np.testing.assert_array_equal(a.u, b.u)
     assert not np.array_equal(a.u, c.u)
-    # The plant's output is recorded without the noise; the controller saw it.
+    # The controller saw the noise (the recorded y is what it saw).
     assert not np.array_equal(a.u, clean.u)
     sa = a.summary()
     assert sa["max_error_over_bound"] <= 1.0 and sa["min_sliding_margin"] > 0

@@ -461,7 +461,8 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// (the original chained as `__cause__`), a wrong length a `ShapeError`. `T`: final time
 /// (default the design horizon). `full_state`: feed the controller the true state (baseline).
 /// `noise`: the standard deviation of white Gaussian noise added to every output sample the
-/// controller sees (seeded by `noise_seed`; the recorded `y` and the costs are the plant's).
+/// controller sees (seeded by `noise_seed`; the recorded `y` is what it saw, x and the costs
+/// are the plant's).
 /// `record_every`: keep every k-th sample (and the last); summary numbers use every sample.
 /// `settle_time` (default T/2) starts the window of `settled_error`; `settle_tol` (default 5 %
 /// of max |x|) defines `settling_time`. A diverging loop raises `DivergenceError` with the
