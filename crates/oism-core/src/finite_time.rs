@@ -246,7 +246,12 @@ impl ErrorModel {
             psi.rows_mut(j * p, p).copy_from(&blk);
             blk = &blk * &step;
         }
-        let Some(svd) = num::svd(&psi, true, true) else {
+        // A tall Ψ is reduced first: Ψ = Q R (Householder), the SVD of the n̄×n̄ R has Ψ's
+        // singular values, and Ψ⁺ = R⁺ Q' (the SVD of the tall matrix itself was most of the
+        // tuning time at N = 64).
+        let qr = (psi.nrows() > 2 * n).then(|| psi.clone().qr());
+        let core = qr.as_ref().map_or_else(|| psi.clone(), |q| q.r());
+        let Some(svd) = num::svd(&core, true, true) else {
             return Err(Error::value(
                 NAME,
                 "the SVD of the window's output map failed",
@@ -268,6 +273,10 @@ impl ErrorModel {
         let pinv = svd
             .pseudo_inverse(tol)
             .map_err(|_| Error::value(NAME, "pseudo-inverse of the window's output map failed"))?;
+        let pinv = match &qr {
+            Some(q) => pinv * q.q().transpose(),
+            None => pinv,
+        };
         let nmat = power(&self.phi, window) * pinv;
         if !num::all_finite(&nmat) {
             return Err(Error::value(

@@ -1251,16 +1251,19 @@ pub fn choose_window(
     // trust the model more: a tenth of the floor.
     let sigma_early = (spec.noise * spec.noise + 0.01 * floor * floor).sqrt();
     let early_floor = sigma_early / r0.max(f64::MIN_POSITIVE);
-    let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
-        // Δ first (the fewest samples between points that keeps S ≤ max_points), then K
-        // rounded up to a multiple of it: windows of any length, not only multiples of 100.
+    // Δ first (the fewest samples between points that keeps S ≤ max_points), then K rounded up
+    // to a multiple of it: windows of any length, not only multiples of 100.
+    let shape = |k: usize| -> (usize, usize, usize) {
         let spacing = if k == 0 {
             1
         } else {
             k.div_ceil(max_points - 1).max(1)
         };
         let window = spacing * k.div_ceil(spacing);
-        let points = window / spacing + 1;
+        (window, spacing, window / spacing + 1)
+    };
+    let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
+        let (window, spacing, points) = shape(k);
         let g = model.window(W {
             window,
             spacing,
@@ -1368,13 +1371,14 @@ pub fn choose_window(
     let mut stored = last.points * n * p;
     let mut k = last.window * 7 / 10;
     loop {
-        if let Ok(w) = build_with(k, early_floor) {
-            stored += w.points * n * p;
-            if w.window < all[0].window
-                && stored <= WINDOW_STORAGE_MAX
-                && w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0)
-            {
-                all.insert(0, w);
+        // The storage cap is checked before the (SVD) work of a window.
+        let (window, _, points) = shape(k);
+        if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
+            if let Ok(w) = build_with(k, early_floor) {
+                if w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0) {
+                    stored += w.points * n * p;
+                    all.insert(0, w);
+                }
             }
         }
         // y(0) alone (k = 0) only without designed noise: with noise x̂(0) stays the prior
