@@ -671,9 +671,21 @@ fn envelope(
     let n = ahat.nrows();
     let mut e = DMatrix::<f64>::identity(n, n);
     let mut norms = vec![vec![0.0; ng + 1]; mats.len()];
+    // M = I from n̄ ≥ 64 on: ‖E‖₂ ≤ √(‖E‖₁ ‖E‖_∞), O(n̄²) instead of an SVD per grid point
+    // (that SVD was most of the tuning time at N = 64); a bound is all the envelope needs.
+    let identity: Vec<bool> = mats
+        .iter()
+        .map(|m| n >= 64 && m.is_square() && m.nrows() == n && *m == DMatrix::identity(n, n))
+        .collect();
     for j in 0..=ng {
         for (k, m) in mats.iter().enumerate() {
-            norms[k][j] = norm2(&(m * &e));
+            norms[k][j] = if identity[k] {
+                let n1 = (0..n).map(|c| e.column(c).abs().sum()).fold(0.0, f64::max);
+                let ni = (0..n).map(|r| e.row(r).abs().sum()).fold(0.0, f64::max);
+                (n1 * ni).sqrt()
+            } else {
+                norm2(&(m * &e))
+            };
         }
         e = &e * &step;
     }
@@ -1189,9 +1201,17 @@ fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
     let step = (ahat * h).exp();
     let mut e = DMatrix::<f64>::identity(ahat.nrows(), ahat.nrows());
     let mut peak = 1.0f64;
+    let n = ahat.nrows();
     for _ in 0..50 {
         e = &e * &step;
-        peak = peak.max(norm2(&e));
+        // From n̄ ≥ 64 on the O(n̄²) bound √(‖E‖₁ ‖E‖_∞) ≥ ‖E‖₂ (as in `envelope`).
+        peak = peak.max(if n >= 64 {
+            let n1 = (0..n).map(|c| e.column(c).abs().sum()).fold(0.0, f64::max);
+            let ni = (0..n).map(|r| e.row(r).abs().sum()).fold(0.0, f64::max);
+            (n1 * ni).sqrt()
+        } else {
+            norm2(&e)
+        });
     }
     peak * (norm2(ahat) * h).exp()
 }
