@@ -462,7 +462,7 @@ impl FiniteTime {
         // The early windows: only while k ≤ K_i (a comparison first, the division after).
         for (i, w) in self.windows.iter().enumerate().take(nw.saturating_sub(1)) {
             let (kw, d) = (w.spec.window, w.spec.spacing);
-            if k > kw || k % d != 0 {
+            if k > kw || !k.is_multiple_of(d) {
                 continue;
             }
             let a = &mut acc[i * n..(i + 1) * n];

@@ -976,7 +976,7 @@ pub fn simulate_with(
         }
         // b(t) ≥ min b: the table is read only when the sample could set a new maximum.
         if let (Some(b), Some(mb)) = (&bound, max_err_b.as_mut()) {
-            if !(en <= *mb * 2.0 * b_min) {
+            if en.is_nan() || en > *mb * 2.0 * b_min {
                 *mb = mb.max(en / (2.0 * b.eval(t)));
             }
         }
@@ -984,7 +984,8 @@ pub fn simulate_with(
         max_gamma = max_gamma.max(gn);
         // |GCA e| ≤ ‖GCA‖_F |e|: the product only when the sample could set a new minimum.
         let slack = st.beta() - gn;
-        if !(slack - gca_f * en >= min_margin) {
+        let lower = slack - gca_f * en;
+        if lower.is_nan() || lower < min_margin {
             oism_core::num::mat_vec(&gca_rm, &err, &mut gerr);
             min_margin = min_margin.min(slack - oism_core::num::norm(&gerr));
         }
