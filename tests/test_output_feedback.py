@@ -126,3 +126,46 @@ def test_cli_warns_and_exits_3_when_a_check_fails(tmp_path: Path) -> None:
     assert "## Warnings" in head and "estimate_converged" in head
     help_text = subprocess.run([sys.executable, "-m", "oism", "--help"], capture_output=True, text=True).stdout
     assert "3 a run finished but failed a check" in " ".join(help_text.split())
+
+
+def _find_windows(node):  # type: ignore[no-untyped-def]
+    if isinstance(node, dict):
+        if "windows" in node and isinstance(node["windows"], list):
+            return node["windows"]
+        for v in node.values():
+            found = _find_windows(v)
+            if found is not None:
+                return found
+    elif isinstance(node, list):
+        for v in node:
+            found = _find_windows(v)
+            if found is not None:
+                return found
+    return None
+
+
+def test_hostile_windows_in_a_saved_controller_are_named_errors(ctrl: oism.Controller) -> None:
+    import json
+
+    doc = json.loads(ctrl.to_json())
+    assert _find_windows(doc), "the saved controller carries its windows"
+    for change in (
+        {"window": 10**12, "spacing": 1},       # would allocate 1e12 points
+        {"window": 7, "spacing": 2},            # not a multiple
+        {"window": 0, "spacing": 0},
+        {"residual_tol": -1.0},
+        {"floor": float("nan")},
+    ):
+        bad = json.loads(ctrl.to_json())
+        wins = _find_windows(bad)
+        wins[-1].update(change)
+        with pytest.raises(oism.InvalidValueError):
+            oism.Controller.from_json(json.dumps(bad))
+    bad = json.loads(ctrl.to_json())
+    wins = _find_windows(bad)
+    wins.reverse()  # not lengthening
+    with pytest.raises(oism.InvalidValueError):
+        oism.Controller.from_json(json.dumps(bad))
+    # ∞ tolerances are written as null and read back.
+    again = oism.Controller.from_json(ctrl.to_json())
+    assert again.gains["t_c"] == ctrl.gains["t_c"]

@@ -35,6 +35,13 @@ use crate::num;
 use alloc::{format, vec, vec::Vec};
 use nalgebra::DMatrix;
 
+/// Most points of one window.
+pub const MAX_POINTS: usize = 100_000;
+/// Most stored numbers (S·p̄·n̄) of one window.
+pub const MAX_WINDOW_NUMBERS: usize = 1 << 24;
+/// Most windows of one observer.
+pub const MAX_WINDOWS: usize = 64;
+
 /// The largest Taylor order of the exact update (‖Ã‖·dt must be small enough for it).
 pub const MAX_TAYLOR_ORDER: usize = 30;
 
@@ -239,6 +246,12 @@ impl ErrorModel {
         }
         let (p, n) = self.c.shape();
         let points = window / spacing + 1;
+        if points > MAX_POINTS || points.saturating_mul(p).saturating_mul(n) > MAX_WINDOW_NUMBERS {
+            return Err(Error::value(
+                NAME,
+                format!("a window of {points} points of {p} outputs and {n} states is more than the {MAX_POINTS} points or {MAX_WINDOW_NUMBERS} stored numbers supported"),
+            ));
+        }
         let step = power(&self.phi, spacing);
         let mut psi = DMatrix::zeros(points * p, n);
         let mut blk = self.c.clone();
@@ -333,6 +346,15 @@ impl FiniteTime {
         bound: Profile,
     ) -> Result<Self> {
         bound.validate("observer.injection.bound")?;
+        if windows.len() > MAX_WINDOWS {
+            return Err(Error::value(
+                NAME,
+                format!(
+                    "{} windows is more than the {MAX_WINDOWS} supported",
+                    windows.len()
+                ),
+            ));
+        }
         if windows.windows(2).any(|w| w[1].window <= w[0].window) {
             return Err(Error::value(NAME, "the windows must lengthen strictly"));
         }
