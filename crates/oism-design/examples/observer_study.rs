@@ -6,8 +6,8 @@
 //!
 //! Every figure is over the whole run [0, T] (T = 2) of `testing::suite_case(i, 2.0)`: the
 //! min-max design from the true x(0), γ random within q.
-use oism_design::simulate::{simulate_with, SimOptions, Trajectory};
-use oism_design::testing::{suite_case, suite_options};
+use oism_design::simulate::Trajectory;
+use oism_design::testing::{suite_case, suite_options, suite_pair};
 use oism_design::tuning::{Bound, ControllerSpec, InjectionKind};
 
 const T: f64 = 2.0;
@@ -71,18 +71,7 @@ fn measure(i: usize, name: &str, dt: f64, noise: f64, plant_error: f64) -> Optio
         }
     };
     let opts = suite_options(&case, &des, T, noise, plant_error).ok()?;
-    let of = simulate_with(&ctrl, case.x0.as_slice(), &case.gamma, &opts).ok()?;
-    let fs = simulate_with(
-        &ctrl,
-        case.x0.as_slice(),
-        &case.gamma,
-        &SimOptions {
-            full_state: true,
-            record_every: 1 << 30,
-            ..opts
-        },
-    )
-    .ok()?;
+    let (of, fs) = suite_pair(&ctrl, &case, &opts).ok()?;
     let s = &of.summary;
     let bad = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
     let (w, wf) = match (s.worst_cost, fs.summary.worst_cost) {

@@ -304,3 +304,24 @@ pub fn suite_options(
         ..Default::default()
     })
 }
+
+/// The output-feedback run of a suite case and the full-state run of the same controller (the
+/// latter recording only its last sample).
+pub fn suite_pair(
+    ctrl: &oism_core::Controller,
+    case: &SuiteCase,
+    opts: &crate::simulate::SimOptions,
+) -> Result<(crate::simulate::Trajectory, crate::simulate::Trajectory)> {
+    let of = crate::simulate::simulate_with(ctrl, case.x0.as_slice(), &case.gamma, opts)?;
+    let fs = crate::simulate::simulate_with(
+        ctrl,
+        case.x0.as_slice(),
+        &case.gamma,
+        &crate::simulate::SimOptions {
+            full_state: true,
+            record_every: 1 << 30,
+            ..opts.clone()
+        },
+    )?;
+    Ok((of, fs))
+}

@@ -10,8 +10,8 @@
 //! The table is printed (`cargo test -p oism-design --test output_feedback -- --nocapture`);
 //! docs/observer.md quotes it. The dt = 1e-5 subset is in the release suite
 //! (`cargo test --release -p oism-design --test output_feedback -- --ignored`).
-use oism_design::simulate::{simulate_with, SimOptions, Summary};
-use oism_design::testing::{suite_case, suite_options, SuiteCase};
+use oism_design::simulate::{SimOptions, Summary};
+use oism_design::testing::{suite_case, suite_options, suite_pair, SuiteCase};
 use oism_design::tuning::{Bound, ControllerSpec};
 use oism_design::MinMaxDesign;
 
@@ -37,17 +37,7 @@ fn run(i: usize, dt: f64, noise: f64, plant_error: f64) -> Row {
         ..suite_options(&case, &des, HORIZON, noise, plant_error)
             .expect("the perturbed plant is well posed")
     };
-    let of = simulate_with(&ctrl, case.x0.as_slice(), &case.gamma, &opts).unwrap();
-    let fs = simulate_with(
-        &ctrl,
-        case.x0.as_slice(),
-        &case.gamma,
-        &SimOptions {
-            full_state: true,
-            ..opts
-        },
-    )
-    .unwrap();
+    let (of, fs) = suite_pair(&ctrl, &case, &opts).unwrap();
     assert!(
         of.diverged.is_none() && fs.diverged.is_none(),
         "case {i} diverged"
