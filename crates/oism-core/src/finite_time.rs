@@ -17,17 +17,22 @@
 //! r̂(K_w) = Φ^{K_w} Ψ⁺ [e_y(k_0); …; e_y(k_{S−1})],   Ψ = [C Φ^{k_0}; …; C Φ^{k_{S−1}}]
 //! ```
 //!
-//! with `Ψ⁺` from an SVD of Ψ itself (square-root form: the Gramian `Ψ'Ψ` squares a condition
-//! number that reaches 1e8 for l = 4). The loop only accumulates `N_j e_y(k_j)` with the
-//! precomputed blocks `N_j` (n̄×p̄): no least squares runs per sample. From `K_w` on,
-//! `r̂_{k+1} = Φ r̂_k` and `x̂ = x̃ + clip(r̂, b(t))`, where `b(t) ≥ |r(t)|` is the a-priori bound:
-//! the projection can only bring x̂ closer to x (`|x − x̂| ≤ |r| + b ≤ 2 b`). Before `K_w`,
-//! `x̂ = x̃` (the prior). Engel & Kreisselmeier (IEEE TAC 47(7), 2002) give the continuous form.
+//! with `Ψ⁺` in square-root form (QR of Ψ, then the SVD of R; the Gramian `Ψ'Ψ` would square
+//! condition numbers that reach 1e10 for l = 4). The loop only accumulates `N_j e_y(k_j)` with
+//! precomputed blocks `N_j` (n̄×p̄): no least squares runs per sample. Shorter windows (truncated
+//! SVD where they cannot resolve a direction) replace the prior x̃ early; the last one repeats
+//! with period K_w, so an estimate is never older than one window. Between estimates
+//! `r̂_{k+1} = Φ r̂_k`, and `x̂ = x̃ + clip(r̂, b(t))` with `b(t) ≥ |r(t)|` the a-priori bound:
+//! `|x − x̂| ≤ |r| + b ≤ 2 b` whatever the estimate. Estimates that contradict each other or the
+//! outputs beyond their designed bounds make the observer fall back to x̃ for the rest of the
+//! run. Engel & Kreisselmeier (IEEE TAC 47(7), 2002) give the continuous form.
 //!
 //! Φ is built from the loop's own update applied to the unit vectors, so that the model is the
-//! loop's discretisation to rounding. The exact update is applied as `z̃ += dt ψ(Ã dt)(Ã z̃ + w)`, `ψ(X) = Σ_j X^j/(j+1)!`, by Horner
-//! with the structured `Ã` products of [`StackedPlant`], truncated where the next term is below
-//! 2⁻⁶⁰ of the first: per sample `O(q·(Σ n_a² + m n̄))`, never a dense n̄×n̄ product.
+//! loop's discretisation to rounding. The update `z̃ += dt ψ(Ã dt)(Ã z̃ + w)`, `ψ(X) = Σ_j
+//! X^j/(j+1)!`, runs by Horner with the structured `Ã` products of [`StackedPlant`], truncated
+//! where the next term is below 2⁻⁶⁰ of the first (`O(q·(Σ n_a² + m n̄))` a sample); below
+//! [`DENSE_BELOW`] states the same kernel's `e^{Ã dt}`, Γ and Φ are applied as dense n̄×n̄
+//! products, which are fewer multiply-adds there.
 use crate::error::{Error, Result};
 use crate::gains::Profile;
 use crate::model::StackedPlant;
