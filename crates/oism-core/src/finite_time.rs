@@ -320,9 +320,9 @@ pub struct FiniteTime {
     /// The windows, shortest first; the last one's K is t_c/dt.
     windows: Vec<WindowGains>,
     /// Taylor order q of the exact update.
-    pub(crate) taylor: usize,
+    taylor: usize,
     /// The a-priori bound b(t) ≥ |x − x̃|.
-    pub(crate) bound: Profile,
+    bound: Profile,
     p: usize,
     hold: num::DenseOp,
     /// Below [`DENSE_BELOW`] states: `e^{Ã dt}`, `Γ` and Φ as dense operators (n̄² each, fewer
@@ -440,12 +440,12 @@ impl FiniteTime {
     }
     /// The residual tolerance of window i.
     #[inline]
-    pub(crate) fn residual_tol(&self, i: usize) -> f64 {
+    fn residual_tol(&self, i: usize) -> f64 {
         self.windows[i].spec.residual_tol
     }
     /// The designed error bound of window i.
     #[inline]
-    pub(crate) fn error_bound(&self, i: usize) -> f64 {
+    fn error_bound(&self, i: usize) -> f64 {
         self.windows[i].spec.error_bound
     }
     /// The a-priori bound b(t) the estimate is projected onto.
@@ -461,12 +461,6 @@ impl FiniteTime {
             .sum()
     }
 
-    /// `x̃ += J (s_{k} − s_{k−1})`: the intra-sample motion of s over the last sample.
-    #[inline]
-    pub(crate) fn hold_correction(&self, ds: &[f64], x_tilde: &mut [f64]) {
-        self.hold.apply_acc(1.0, ds, x_tilde);
-    }
-
     /// At sample k: `acc_i += N_j e_y` for every window i with a point at k. A window that
     /// completes at k writes its estimate to `rhat` (its index is returned). The last window
     /// repeats with its own period from then on (the model is time-invariant, so the same gains
@@ -474,7 +468,7 @@ impl FiniteTime {
     /// window. `clock` follows the last window's period with counters (no division per
     /// sample); it must start at [`PeriodClock::default`] at k = 0 and see every sample.
     #[inline]
-    pub(crate) fn accumulate(
+    fn accumulate(
         &self,
         k: usize,
         ey: &[f64],
@@ -522,11 +516,11 @@ impl FiniteTime {
 
 /// Position within the last window's period: the point index and the samples since it.
 #[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct PeriodClock {
-    pub(crate) point: usize,
-    pub(crate) sub: usize,
+struct PeriodClock {
+    point: usize,
+    sub: usize,
     /// The last sample accumulated was one of the last window's points.
-    pub(crate) at_point: bool,
+    at_point: bool,
 }
 
 impl PeriodClock {
@@ -544,40 +538,183 @@ impl PeriodClock {
     }
 }
 
+/// The finite-time observer's run-time state, allocated once by [`FiniteTime::state`].
+#[derive(Debug, Clone)]
+pub struct FiniteTimeState {
+    /// `Σ N_j e_y(k_j)` per window (n̄ each).
+    acc: Vec<f64>,
+    /// The estimate r̂ of `x − x̃` (propagated between windows).
+    rhat: Vec<f64>,
+    /// A window's new estimate, before it is checked against r̂.
+    new: Vec<f64>,
+    /// The window whose estimate is in use (None: x̂ is the prior x̃).
+    window: Option<usize>,
+    /// The sample at which the estimates contradicted the data (x̂ = x̃ from then on).
+    fallback_at: Option<usize>,
+    clock: PeriodClock,
+    /// s of the previous sample, and its change.
+    s_prev: Vec<f64>,
+    ds: Vec<f64>,
+    /// The input of the exact update (n̄) and `C r̂` (p̄).
+    w: Vec<f64>,
+    c_rhat: Vec<f64>,
+    zoh: ZohScratch,
+}
+
+impl FiniteTimeState {
+    /// r̂ once an estimate is in use (unprojected).
+    pub fn estimate(&self) -> Option<&[f64]> {
+        self.window.map(|_| self.rhat.as_slice())
+    }
+    /// The sample at which the observer fell back to the prior, if it did.
+    pub fn fallback_sample(&self) -> Option<usize> {
+        self.fallback_at
+    }
+}
+
 impl FiniteTime {
-    /// `x ← e^{Ã dt} x + Γ w` (w held); dense below [`DENSE_BELOW`] states, else by Horner.
+    /// The run-time state for n̄ states, p̄ outputs and m inputs.
+    pub fn state(&self, n: usize, p: usize, m: usize) -> FiniteTimeState {
+        FiniteTimeState {
+            acc: vec![0.0; n * self.windows.len()],
+            rhat: vec![0.0; n],
+            new: vec![0.0; n],
+            window: None,
+            fallback_at: None,
+            clock: PeriodClock::default(),
+            s_prev: vec![0.0; m],
+            ds: vec![0.0; m],
+            w: vec![0.0; n],
+            c_rhat: vec![0.0; p],
+            zoh: ZohScratch::new(n, m),
+        }
+    }
+
+    /// Before the estimate of a sample: x̃ takes the motion of s within the last sample,
+    /// `x̃ += J (s_k − s_{k−1})` (`s(0) = 0`, so nothing at k = 0).
+    #[inline]
+    pub(crate) fn sliding_input(&self, fs: &mut FiniteTimeState, s: &[f64], x_tilde: &mut [f64]) {
+        for ((d, a), b) in fs.ds.iter_mut().zip(s).zip(&fs.s_prev) {
+            *d = a - b;
+        }
+        fs.s_prev.copy_from_slice(s);
+        self.hold.apply_acc(1.0, &fs.ds, x_tilde);
+    }
+
+    /// The estimate at sample k from `e_y = y_o − C x̃`: the windows' sums, a completed
+    /// window's estimate checked against the running one, the output residual checked at the
+    /// last window's points, and `x̂ += clip(r̂, b(t))` (x̂ holds x̃ on entry).
+    #[inline]
+    pub(crate) fn estimate(
+        &self,
+        plant: &StackedPlant,
+        fs: &mut FiniteTimeState,
+        k: usize,
+        t: f64,
+        ey: &[f64],
+        x_hat: &mut [f64],
+    ) {
+        let fall_back = |fs: &mut FiniteTimeState| {
+            fs.window = None;
+            fs.fallback_at = Some(k);
+        };
+        if let Some(i) = self.accumulate(k, ey, &mut fs.acc, &mut fs.new, &mut fs.clock) {
+            if fs.fallback_at.is_none() {
+                // Two estimates farther apart than their designed bounds allow: the data
+                // contradict the model, so neither is trusted again. Only checked windows (a
+                // finite residual tolerance) take part.
+                let consistent = match fs.window {
+                    Some(cur)
+                        if self.residual_tol(cur).is_finite()
+                            && self.residual_tol(i).is_finite() =>
+                    {
+                        let d2: f64 = fs
+                            .new
+                            .iter()
+                            .zip(&fs.rhat)
+                            .map(|(a, b)| (a - b) * (a - b))
+                            .sum();
+                        num::sqrt(d2) <= self.error_bound(cur) + self.error_bound(i)
+                    }
+                    _ => true,
+                };
+                if consistent {
+                    fs.rhat.copy_from_slice(&fs.new);
+                    fs.window = Some(i);
+                } else {
+                    fall_back(fs);
+                }
+            }
+        }
+        let Some(cur) = fs.window else { return };
+        // The data against the estimate: |e_y − C r̂| beyond the window's tolerance drops it
+        // (x̂ = x̃ for the rest of the run; the loop's β covers the prior then). Checked at the
+        // last window's points (every Δ samples).
+        let tol = self.residual_tol(cur);
+        if tol.is_finite() && fs.clock.at_point {
+            plant.c_into(&fs.rhat, &mut fs.c_rhat);
+            let res: f64 = fs
+                .c_rhat
+                .iter()
+                .zip(ey)
+                .map(|(c, e)| (e - c) * (e - c))
+                .sum();
+            let res = num::sqrt(res);
+            if res.is_nan() || res > tol {
+                fall_back(fs);
+                return;
+            }
+        }
+        // x̂ = x̃ + clip(r̂, b(t)): never farther from x than the prior's bound allows.
+        let nr = num::norm(&fs.rhat);
+        let b = self.bound.eval(t);
+        let c = if nr > b { b / nr } else { 1.0 };
+        for (x, r) in x_hat.iter_mut().zip(&fs.rhat) {
+            *x += c * r;
+        }
+    }
+
+    /// The exact update of x̃ (input `f_o + L e_y` held over the sample) and, while an
+    /// estimate is in use, of r̂ (`r̂ ← Φ r̂`).
     #[inline]
     pub(crate) fn advance(
         &self,
         plant: &StackedPlant,
+        l_op: &num::DenseOp,
+        fs: &mut FiniteTimeState,
         dt: f64,
-        x: &mut [f64],
-        w: &[f64],
-        s: &mut ZohScratch,
+        ey: &[f64],
+        f_o: &[f64],
+        x_tilde: &mut [f64],
     ) {
+        fs.w.copy_from_slice(f_o);
+        l_op.apply_acc(1.0, ey, &mut fs.w);
+        let zoh = &mut fs.zoh;
         match &self.dense {
             Some(d) => {
-                s.v.iter_mut().for_each(|v| *v = 0.0);
-                d.e.apply_acc(1.0, x, &mut s.v);
-                d.gamma.apply_acc(1.0, w, &mut s.v);
-                x.copy_from_slice(&s.v);
+                zoh.v.iter_mut().for_each(|v| *v = 0.0);
+                d.e.apply_acc(1.0, x_tilde, &mut zoh.v);
+                d.gamma.apply_acc(1.0, &fs.w, &mut zoh.v);
+                x_tilde.copy_from_slice(&zoh.v);
             }
-            None => zoh_advance(plant, self.taylor, dt, x, w, s),
+            None => zoh_advance(plant, self.taylor, dt, x_tilde, &fs.w, zoh),
         }
-    }
-
-    /// `r ← Φ r`; dense below [`DENSE_BELOW`] states, else the update with `w = −L C r`
-    /// (then false is returned and the caller runs that update).
-    #[inline]
-    pub(crate) fn dense_phi(&self, r: &mut [f64], s: &mut ZohScratch) -> bool {
+        if fs.window.is_none() {
+            return;
+        }
         match &self.dense {
             Some(d) => {
-                s.v.iter_mut().for_each(|v| *v = 0.0);
-                d.phi.apply_acc(1.0, r, &mut s.v);
-                r.copy_from_slice(&s.v);
-                true
+                zoh.v.iter_mut().for_each(|v| *v = 0.0);
+                d.phi.apply_acc(1.0, &fs.rhat, &mut zoh.v);
+                fs.rhat.copy_from_slice(&zoh.v);
             }
-            None => false,
+            // Φ r̂ = the update with w = −L C r̂.
+            None => {
+                plant.c_into(&fs.rhat, &mut fs.c_rhat);
+                fs.w.iter_mut().for_each(|v| *v = 0.0);
+                l_op.apply_acc(-1.0, &fs.c_rhat, &mut fs.w);
+                zoh_advance(plant, self.taylor, dt, &mut fs.rhat, &fs.w, zoh);
+            }
         }
     }
 }

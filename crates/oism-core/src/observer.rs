@@ -58,7 +58,7 @@
 //! All updates are one explicit Euler step per sample (spec §5, step 4).
 use crate::error::{Error, Result};
 pub use crate::finite_time::Window;
-use crate::finite_time::{zoh_advance, FiniteTime, PeriodClock, ZohScratch};
+use crate::finite_time::{FiniteTime, FiniteTimeState};
 use crate::gains::Profile;
 use crate::model::StackedPlant;
 use crate::num;
@@ -302,23 +302,8 @@ pub struct ObserverState {
     tmp_r: alloc::vec::Vec<f64>,
     /// Samples advanced.
     pub(crate) k: usize,
-    /// Finite-time estimator: the running sum `Σ N_j e_y(k_j)`, r̂, whether r̂ is in use, the
-    /// input of the exact update and its work space (all empty for the other injections).
-    ft_acc: alloc::vec::Vec<f64>,
-    pub(crate) ft_rhat: alloc::vec::Vec<f64>,
-    pub(crate) ft_active: bool,
-    /// The window whose estimate is in use, and whether the last estimate was dropped.
-    ft_window: usize,
-    pub(crate) ft_fallback: bool,
-    ft_fallback_at: Option<usize>,
-    ft_new: alloc::vec::Vec<f64>,
-    ft_clock: PeriodClock,
-    ft_w: alloc::vec::Vec<f64>,
-    ft_ey: alloc::vec::Vec<f64>,
-    /// s of the previous sample and the difference (finite-time only).
-    ft_s_prev: alloc::vec::Vec<f64>,
-    ft_ds: alloc::vec::Vec<f64>,
-    zoh: Option<ZohScratch>,
+    /// The finite-time observer's state (None for the other injections).
+    ft: Option<FiniteTimeState>,
 }
 
 impl ObserverState {
@@ -335,19 +320,19 @@ impl ObserverState {
     pub fn zeta(&self, k: usize) -> &DVector<f64> {
         &self.zeta[k - 1]
     }
-    /// The finite-time estimate r̂ of `x − x̃` once in use (from sample K_w on), unprojected.
+    /// The finite-time estimate r̂ of `x − x̃` once in use, unprojected.
     pub fn finite_time_estimate(&self) -> Option<&[f64]> {
-        self.ft_active.then_some(self.ft_rhat.as_slice())
+        self.ft.as_ref().and_then(|f| f.estimate())
     }
     /// True once the finite-time estimates contradicted the data (two estimates farther apart
     /// than their designed bounds, or an output residual beyond its tolerance): from then on x̂
     /// is the prior x̃ and the loop's β covers it.
     pub fn fallback(&self) -> bool {
-        self.ft_fallback
+        self.fallback_sample().is_some()
     }
     /// The sample at which the observer fell back to the prior, if it did.
     pub fn fallback_sample(&self) -> Option<usize> {
-        self.ft_fallback_at
+        self.ft.as_ref().and_then(|f| f.fallback_sample())
     }
     /// Samples advanced.
     pub fn samples(&self) -> usize {
@@ -498,19 +483,7 @@ impl Observer {
             tmp_m: DVector::zeros(m),
             tmp_r: vec![0.0; self.apply.rank()],
             k: 0,
-            ft_acc: vec![0.0; self.finite.as_ref().map_or(0, |f| n * f.windows().len())],
-            ft_rhat: vec![0.0; if self.finite.is_some() { n } else { 0 }],
-            ft_active: false,
-            ft_window: 0,
-            ft_fallback: false,
-            ft_fallback_at: None,
-            ft_new: vec![0.0; if self.finite.is_some() { n } else { 0 }],
-            ft_clock: PeriodClock::default(),
-            ft_w: vec![0.0; if self.finite.is_some() { n } else { 0 }],
-            ft_ey: vec![0.0; if self.finite.is_some() { p } else { 0 }],
-            ft_s_prev: vec![0.0; if self.finite.is_some() { m } else { 0 }],
-            ft_ds: vec![0.0; if self.finite.is_some() { m } else { 0 }],
-            zoh: self.finite.as_ref().map(|_| ZohScratch::new(n, m)),
+            ft: self.finite.as_ref().map(|f| f.state(n, p, m)),
         };
         st.zeta[0].copy_from(y0);
         Self::powers_x(plant, &mut st);
@@ -544,12 +517,8 @@ impl Observer {
     /// x̃ takes the motion of s within the last sample (`s(0) = 0`, so nothing at k = 0).
     #[inline]
     pub fn sliding_input(&self, st: &mut ObserverState, s: &[f64]) {
-        if let Some(ft) = &self.finite {
-            for ((d, a), b) in st.ft_ds.iter_mut().zip(s).zip(&st.ft_s_prev) {
-                *d = a - b;
-            }
-            st.ft_s_prev.copy_from_slice(s);
-            ft.hold_correction(&st.ft_ds, st.x_tilde.as_mut_slice());
+        if let (Some(ft), Some(fs)) = (&self.finite, st.ft.as_mut()) {
+            ft.sliding_input(fs, s, st.x_tilde.as_mut_slice());
         }
     }
 
@@ -575,70 +544,9 @@ impl Observer {
         x_hat_o
             .as_mut_slice()
             .copy_from_slice(st.x_tilde.as_slice());
-        if let Some(ft) = &self.finite {
-            if let Some(i) = ft.accumulate(
-                st.k,
-                st.ey.as_slice(),
-                &mut st.ft_acc,
-                &mut st.ft_new,
-                &mut st.ft_clock,
-            ) {
-                if !st.ft_fallback {
-                    // Two estimates farther apart than their designed bounds allow: the data
-                    // contradict the model, so neither is trusted again.
-                    // Only checked windows (a finite residual tolerance) take part.
-                    let checked =
-                        ft.residual_tol(st.ft_window).is_finite() && ft.residual_tol(i).is_finite();
-                    let consistent = !st.ft_active || !checked || {
-                        let d2: f64 = st
-                            .ft_new
-                            .iter()
-                            .zip(&st.ft_rhat)
-                            .map(|(a, b)| (a - b) * (a - b))
-                            .sum();
-                        num::sqrt(d2) <= ft.error_bound(st.ft_window) + ft.error_bound(i)
-                    };
-                    if consistent {
-                        st.ft_rhat.copy_from_slice(&st.ft_new);
-                        st.ft_active = true;
-                        st.ft_window = i;
-                    } else {
-                        st.ft_active = false;
-                        st.ft_fallback = true;
-                        st.ft_fallback_at = Some(st.k);
-                    }
-                }
-            }
-            if st.ft_active {
-                // The data against the estimate: |e_y − C r̂| beyond the window's tolerance
-                // drops it (x̂ = x̃ for the rest of the run; the loop's β covers the prior then).
-                // Checked at the last window's points (every Δ samples).
-                let tol = ft.residual_tol(st.ft_window);
-                if tol.is_finite() && st.ft_clock.at_point {
-                    plant.c_into(&st.ft_rhat, &mut st.ft_ey);
-                    let res: f64 = st
-                        .ft_ey
-                        .iter()
-                        .zip(st.ey.as_slice())
-                        .map(|(c, e)| (e - c) * (e - c))
-                        .sum::<f64>();
-                    let res = num::sqrt(res);
-                    if res.is_nan() || res > tol {
-                        st.ft_active = false;
-                        st.ft_fallback = true;
-                        st.ft_fallback_at = Some(st.k);
-                    }
-                }
-            }
-            if st.ft_active {
-                // x̂ = x̃ + clip(r̂, b(t)): never farther from x than the prior's bound allows.
-                let nr = num::norm(&st.ft_rhat);
-                let b = ft.bound.eval(st.k as f64 * self.dt);
-                let c = if nr > b { b / nr } else { 1.0 };
-                for (x, r) in x_hat_o.as_mut_slice().iter_mut().zip(&st.ft_rhat) {
-                    *x += c * r;
-                }
-            }
+        if let (Some(ft), Some(fs)) = (&self.finite, st.ft.as_mut()) {
+            let t = st.k as f64 * self.dt;
+            ft.estimate(plant, fs, st.k, t, st.ey.as_slice(), x_hat_o.as_mut_slice());
             return;
         }
         for k in 1..=plant.observability_index() {
@@ -665,8 +573,16 @@ impl Observer {
         f_o: &DVector<f64>,
     ) {
         let l = plant.observability_index();
-        if let Some(ft) = &self.finite {
-            self.advance_finite_time(ft, plant, st, dt, f_o);
+        if let (Some(ft), Some(fs)) = (&self.finite, st.ft.as_mut()) {
+            ft.advance(
+                plant,
+                &self.l_op,
+                fs,
+                dt,
+                st.ey.as_slice(),
+                f_o.as_slice(),
+                st.x_tilde.as_mut_slice(),
+            );
             st.k += 1;
             return;
         }
@@ -690,28 +606,6 @@ impl Observer {
             *x += dt * (a + f);
         }
         st.k += 1;
-    }
-
-    /// The exact update of x̃ (input `F_o + L e_y` held over the sample) and, once in use, of r̂
-    /// (`r̂ ← Φ r̂`, i.e. input `−L C r̂`).
-    fn advance_finite_time(
-        &self,
-        ft: &FiniteTime,
-        plant: &StackedPlant,
-        st: &mut ObserverState,
-        dt: f64,
-        f_o: &DVector<f64>,
-    ) {
-        let zoh = st.zoh.as_mut().expect("finite-time work space");
-        st.ft_w.copy_from_slice(f_o.as_slice());
-        self.l_op.apply_acc(1.0, st.ey.as_slice(), &mut st.ft_w);
-        ft.advance(plant, dt, st.x_tilde.as_mut_slice(), &st.ft_w, zoh);
-        if st.ft_active && !ft.dense_phi(&mut st.ft_rhat, zoh) {
-            plant.c_into(&st.ft_rhat, &mut st.ft_ey);
-            st.ft_w.iter_mut().for_each(|v| *v = 0.0);
-            self.l_op.apply_acc(-1.0, &st.ft_ey, &mut st.ft_w);
-            zoh_advance(plant, ft.taylor, dt, &mut st.ft_rhat, &st.ft_w, zoh);
-        }
     }
 
     fn advance_differentiator(&self, st: &mut ObserverState, lip: f64, dt: f64, l: usize) {
@@ -829,7 +723,7 @@ impl Observer {
                     }
                 }
                 Injection::Differentiator { .. } | Injection::FiniteTime { .. } => {
-                    unreachable!("handled by advance_differentiator / advance_finite_time")
+                    unreachable!("handled by advance_differentiator / FiniteTime::advance")
                 }
             }
         }
