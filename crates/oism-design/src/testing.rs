@@ -79,6 +79,25 @@ pub fn random_l2_case(seed: u64) -> (MultiPlant, u64, Table) {
     }
 }
 
+/// Plants of sizes `(n_a, p_a)` with A ~ N(0, 1/n_a) + shift·I, B, C ~ N(0, 1), R = I; None if
+/// a plant or the stack is refused (A1, A4, A5).
+fn random_plants(
+    rng: &mut SplitMix64,
+    sizes: &[(usize, usize)],
+    m: usize,
+    shift: f64,
+) -> Option<MultiPlant> {
+    let mut plants = vec![];
+    for &(n, p) in sizes {
+        let a = DMatrix::from_fn(n, n, |_, _| rng.normal() / (n as f64).sqrt())
+            + DMatrix::identity(n, n) * shift;
+        let b = DMatrix::from_fn(n, m, |_, _| rng.normal());
+        let c = DMatrix::from_fn(p, n, |_, _| rng.normal());
+        plants.push(Plant::new(a, b, c, None, None, KnownInput::Zero).ok()?);
+    }
+    MultiPlant::new(plants, DMatrix::identity(m, m)).ok()
+}
+
 /// A random well-posed system (A1, A4, A5 hold) with N plants of size n, p outputs, m inputs and
 /// observability index `l` if given: entries of A ~ N(0, 1/n) shifted by `shift`·I, of B and C
 /// ~ N(0, 1). Tries seeds `seed, seed+1, …` and returns the first that fits, with its seed.
@@ -93,21 +112,7 @@ pub fn random_system(
 ) -> (MultiPlant, u64) {
     for s in seed.. {
         let mut rng = SplitMix64::new(s);
-        let mut plants = vec![];
-        for _ in 0..n_plants {
-            let a = DMatrix::from_fn(n, n, |_, _| rng.normal() / (n as f64).sqrt())
-                + DMatrix::identity(n, n) * shift;
-            let b = DMatrix::from_fn(n, m, |_, _| rng.normal());
-            let c = DMatrix::from_fn(p, n, |_, _| rng.normal());
-            match Plant::new(a, b, c, None, None, KnownInput::Zero) {
-                Ok(pl) => plants.push(pl),
-                Err(_) => break,
-            }
-        }
-        if plants.len() != n_plants {
-            continue;
-        }
-        if let Ok(sys) = MultiPlant::new(plants, DMatrix::identity(m, m)) {
+        if let Some(sys) = random_plants(&mut rng, &vec![(n, p); n_plants], m, shift) {
             let sv = crate::linalg::singular_values(&sys.h);
             let ok_cond = sv[sv.len() - 1] > 1e-3 * sv[0];
             if ok_cond && l.is_none_or(|l| sys.observability_index == l) {
@@ -197,21 +202,8 @@ pub fn suite_case(index: usize, horizon: f64) -> (SuiteCase, crate::MinMaxDesign
         let Some((na, pa)) = suite_sizes(&mut rng, np, m, l) else {
             continue;
         };
-        let mut plants = vec![];
-        for (&n, &p) in na.iter().zip(&pa) {
-            let a = DMatrix::from_fn(n, n, |_, _| rng.normal() / (n as f64).sqrt())
-                - DMatrix::identity(n, n) * 0.3;
-            let b = DMatrix::from_fn(n, m, |_, _| rng.normal());
-            let c = DMatrix::from_fn(p, n, |_, _| rng.normal());
-            match Plant::new(a, b, c, None, None, KnownInput::Zero) {
-                Ok(pl) => plants.push(pl),
-                Err(_) => break,
-            }
-        }
-        if plants.len() != np {
-            continue;
-        }
-        let Ok(sys) = MultiPlant::new(plants, DMatrix::identity(m, m)) else {
+        let sizes: Vec<(usize, usize)> = na.iter().copied().zip(pa.iter().copied()).collect();
+        let Some(sys) = random_plants(&mut rng, &sizes, m, -0.3) else {
             continue;
         };
         if sys.observability_index != l {

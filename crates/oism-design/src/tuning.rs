@@ -626,6 +626,17 @@ pub struct WindowReport {
     pub error_bound: f64,
 }
 
+/// `√(‖M‖₁ ‖M‖_∞) ≥ ‖M‖₂` in O(rows·cols): the bound the envelope uses for large n̄.
+fn norm2_upper(m: &DMatrix<f64>) -> f64 {
+    let n1 = (0..m.ncols())
+        .map(|c| m.column(c).abs().sum())
+        .fold(0.0, f64::max);
+    let ni = (0..m.nrows())
+        .map(|r| m.row(r).abs().sum())
+        .fold(0.0, f64::max);
+    (n1 * ni).sqrt()
+}
+
 fn norm2(m: &DMatrix<f64>) -> f64 {
     crate::linalg::singular_values(m)
         .iter()
@@ -680,9 +691,7 @@ fn envelope(
     for j in 0..=ng {
         for (k, m) in mats.iter().enumerate() {
             norms[k][j] = if identity[k] {
-                let n1 = (0..n).map(|c| e.column(c).abs().sum()).fold(0.0, f64::max);
-                let ni = (0..n).map(|r| e.row(r).abs().sum()).fold(0.0, f64::max);
-                (n1 * ni).sqrt()
+                norm2_upper(&e)
             } else {
                 norm2(&(m * &e))
             };
@@ -1159,9 +1168,9 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     })
 }
 
-/// The chosen window of the finite-time observer.
+/// The chosen windows of the finite-time observer.
 #[derive(Clone, Debug)]
-pub struct Window {
+pub struct WindowChoice {
     /// t_c = K_w dt.
     pub t_c: f64,
     /// K_w.
@@ -1205,13 +1214,7 @@ fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
     for _ in 0..50 {
         e = &e * &step;
         // From n̄ ≥ 64 on the O(n̄²) bound √(‖E‖₁ ‖E‖_∞) ≥ ‖E‖₂ (as in `envelope`).
-        peak = peak.max(if n >= 64 {
-            let n1 = (0..n).map(|c| e.column(c).abs().sum()).fold(0.0, f64::max);
-            let ni = (0..n).map(|r| e.row(r).abs().sum()).fold(0.0, f64::max);
-            (n1 * ni).sqrt()
-        } else {
-            norm2(&e)
-        });
+        peak = peak.max(if n >= 64 { norm2_upper(&e) } else { norm2(&e) });
     }
     peak * (norm2(ahat) * h).exp()
 }
@@ -1253,8 +1256,8 @@ pub fn choose_window(
     r0: f64,
     l: usize,
     overridden: &mut Vec<String>,
-) -> Result<Window> {
-    use oism_core::finite_time::{ErrorModel, Window as W};
+) -> Result<WindowChoice> {
+    use oism_core::finite_time::{ErrorModel, Window};
     let plant = oism_core::StackedPlant::new(plant_blocks(sys))?;
     let model = ErrorModel::new(&plant, l_gain, spec.dt)?;
     let (n, p) = (sys.n(), sys.p());
@@ -1284,7 +1287,7 @@ pub fn choose_window(
     };
     let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
         let (window, spacing, points) = shape(k);
-        let g = model.window(W {
+        let g = model.window(Window {
             window,
             spacing,
             floor,
@@ -1447,7 +1450,7 @@ pub fn choose_window(
         (all, rule)
     };
     let none = all.is_empty();
-    Ok(Window {
+    Ok(WindowChoice {
         t_c: if none { 0.0 } else { last.t },
         window: if none { 0 } else { last.window },
         spacing: if none { 0 } else { last.spacing },
