@@ -489,7 +489,7 @@ def test_dask_backend_matches_local(ctrl: Any, tmp_path: Path) -> None:
     try:
         distributed = importlib.import_module("distributed")
     except ImportError:
-        pytest.skip("dask.distributed is not installed (pip install 'oism[dask]')")
+        pytest.skip("dask.distributed is not installed (pip install '.[dask]' in a clone of the repository)")
     n = 30
     ref = _run(ctrl, n=n)
     with distributed.LocalCluster(

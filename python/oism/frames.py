@@ -1,5 +1,5 @@
 """Trajectories as tables: :func:`trajectory_columns` (plain numpy, no extra dependency) and
-:func:`trajectory_frame` (a :class:`pandas.DataFrame`; ``pip install 'oism[pandas]'``).
+:func:`trajectory_frame` (a :class:`pandas.DataFrame`; ``pip install '.[pandas]'`` in a clone of the repository).
 
 Column names, with plants and components numbered from 1 as in the paper (Bejarano, Poznyak &
 Fridman, ACC 2007, eq. (1)):
@@ -101,12 +101,12 @@ def trajectory_frame(traj: Any, system: Any = None, *, index: Optional[str] = "t
     Raises
     ------
     ImportError
-        pandas is not installed (``pip install 'oism[pandas]'``).
+        pandas is not installed (``pip install '.[pandas]'`` in a clone of the repository).
     """
     try:
         import pandas as pd  # type: ignore[import-untyped,unused-ignore]
     except ImportError as e:  # pragma: no cover - pandas is in the test extras
-        raise ImportError("trajectory_frame needs pandas: pip install 'oism[pandas]'") from e
+        raise ImportError("trajectory_frame needs pandas: pip install '.[pandas]' in a clone of the repository") from e
     df = pd.DataFrame(trajectory_columns(traj, system))
     if index is not None:
         df = df.set_index(index)

@@ -17,15 +17,15 @@ resumption from a checkpoint.
 Backends
     ``"local"``: the runs go in chunks (at most 256) through one ``sweep_runs`` call each; Rust
     spreads a chunk over all cores with rayon, without the GIL.
-    ``"dask"``: the chunks are tasks of a ``dask.distributed`` client (``pip install
-    oism[dask]``); each worker runs its chunk with rayon over its machine's cores.
+    ``"dask"``: the chunks are tasks of a ``dask.distributed`` client (``pip install '.[dask]'``
+    in a clone of the repository); each worker runs its chunk with rayon over its machine's cores.
 
 Checkpoint
     ``checkpoint="runs.parquet"`` is a directory: ``_meta.json`` (the sweep's parameters and a
     hash of the controller) and one ``part-<first_run_id>.parquet`` per finished chunk, each
     written atomically (temporary file, then :func:`os.replace`). Rerunning the same call after
     an interruption runs only the missing runs; a call with other parameters is refused. Needs
-    pyarrow (``pip install oism[pandas]``). One process at a time per checkpoint.
+    pyarrow (``pip install '.[pandas]'`` in a clone of the repository). One process at a time per checkpoint.
 """
 
 from __future__ import annotations
@@ -238,7 +238,7 @@ def _pyarrow() -> tuple[Any, Any]:
         pq = importlib.import_module("pyarrow.parquet")
     except ImportError as e:  # pragma: no cover - pyarrow is in the test extra
         raise ImportError(
-            "oism.sweep(checkpoint=...) needs pyarrow: pip install 'oism[pandas]'"
+            "oism.sweep(checkpoint=...) needs pyarrow: pip install '.[pandas]' in a clone of the repository"
         ) from e
     return pa, pq
 
@@ -585,7 +585,7 @@ def _dask_client(client: Any) -> Any:
         distributed = importlib.import_module("distributed")
     except ImportError as e:
         raise ImportError(
-            "backend='dask' needs dask.distributed: pip install 'oism[dask]'"
+            "backend='dask' needs dask.distributed: pip install '.[dask]' in a clone of the repository"
         ) from e
     if client is not None:
         return client
