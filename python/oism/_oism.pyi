@@ -347,10 +347,11 @@ def simulate(
     full_state: bool = False,
     record_every: int = 1,
     *,
-    settle_time: Optional[float] = None,
+    error_window_start: Optional[float] = None,
     settle_tol: Optional[float] = None,
     noise: float = 0.0,
     noise_seed: int = 0,
+    settle_time: Optional[float] = None,  # deprecated alias of error_window_start
 ) -> Trajectory: ...
 def sweep_runs(
     ctrl: Controller,

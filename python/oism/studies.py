@@ -11,6 +11,7 @@ Print the table with ``python -c "import oism.studies as s; print(s.format_table
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Optional, Sequence, Union
 
 import numpy as np
@@ -33,10 +34,11 @@ def accuracy_vs_dt(
     gains: Union[str, dict[str, Any]] = "auto",
     gamma: Any = None,
     T: Optional[float] = None,
-    settle_time: float = 2.5,
+    error_window_start: float = 2.5,
     record_every: int = 1000,
+    settle_time: Optional[float] = None,
 ) -> list[dict[str, float]]:
-    """The settled estimation error ``max ‖x − x̂‖`` over ``t ≥ settle_time`` for each sample time.
+    """The settled estimation error ``max ‖x − x̂‖`` over ``t ≥ error_window_start`` for each sample time.
 
     For each ``dt`` a controller ``oism.Controller(design, dt=dt, q=q, mu=mu, gains=gains)`` is
     tuned (τ follows from dt unless ``gains`` fixes it) and the loop is run to ``T`` (default:
@@ -45,7 +47,8 @@ def accuracy_vs_dt(
 
     Defaults (``docs/observer.md``, table 1): the spec §6 example and its min-max design, the true
     x(0) is the design's ± ``offset`` per component (+ on even indices, − on odd), γ = sin t
-    (``gamma=None``), q = 1, μ = 1.5, window t ∈ [2.5, 5].
+    (``gamma=None``), q = 1, μ = 1.5, window t ∈ [2.5, 5] (``error_window_start``;
+    ``settle_time`` is its deprecated name, accepted with a ``DeprecationWarning``).
 
     Returns one dict per dt, in the order given: ``dt``, ``tau`` (the filter time constant
     used), ``settled_error`` and ``ratio`` = the previous row's settled_error divided by this
@@ -56,6 +59,10 @@ def accuracy_vs_dt(
     ``dt``, ``x0``, ``q``, ...) for bad values; ``offset`` must be a finite real
     (``InvalidValueError`` named ``offset``).
     """
+    if settle_time is not None:  # the deprecated name (one release)
+        warnings.warn("`settle_time` is deprecated and will be removed in the next release; use "
+                      "`error_window_start`", DeprecationWarning, stacklevel=2)
+        error_window_start = settle_time
     if design is None:
         ex = examples.paper()
         design = _oism.minmax_lq(ex.system, ex.x0, ex.T)
@@ -85,7 +92,8 @@ def accuracy_vs_dt(
     previous = math.nan
     for dt in dt_list:
         ctrl = _oism.Controller(design, dt=dt, q=q, mu=mu, gains=gains)
-        traj = _oism.simulate(ctrl, x_true, gamma, T=T, record_every=record_every, settle_time=settle_time)
+        traj = _oism.simulate(ctrl, x_true, gamma, T=T, record_every=record_every,
+                              error_window_start=error_window_start)
         err = float(traj.summary()["settled_error"])
         rows.append(
             {

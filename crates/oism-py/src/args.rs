@@ -131,6 +131,36 @@ pub fn path(obj: &Bound<'_, PyAny>) -> PyResult<PathBuf> {
         .map_err(|e| conversion_error(obj, e, "path", "a path (str or os.PathLike)"))
 }
 
+/// A keyword renamed for clarity: the new one's value, else the deprecated one's with a
+/// `DeprecationWarning`; both at once is an `InvalidValueError` naming the new keyword.
+pub fn deprecated_alias<T>(
+    py: Python<'_>,
+    new: (&str, Option<T>),
+    old: (&str, Option<T>),
+) -> PyResult<Option<T>> {
+    match (new.1, old.1) {
+        (Some(_), Some(_)) => Err(to_py(Error::value(
+            new.0,
+            format!(
+                "given together with its deprecated alias `{}`; pass only `{}`",
+                old.0, new.0
+            ),
+        ))),
+        (Some(v), None) => Ok(Some(v)),
+        (None, Some(v)) => {
+            let msg = std::ffi::CString::new(format!(
+                "`{}` is deprecated and will be removed in the next release; use `{}`",
+                old.0, new.0
+            ))
+            .unwrap_or_default();
+            let category = py.get_type::<pyo3::exceptions::PyDeprecationWarning>();
+            PyErr::warn(py, &category, &msg, 1)?;
+            Ok(Some(v))
+        }
+        (None, None) => Ok(None),
+    }
+}
+
 /// `fn name(obj) -> PyResult<T>` extractors for `from_py_with`, one per argument name.
 macro_rules! extractors {
     ($($f:ident: $kind:ident($name:literal);)*) => {
@@ -161,6 +191,7 @@ extractors! {
     interval: real("interval");
     c: real("c");
     opt_settle_time: opt_real("settle_time");
+    opt_error_window_start: opt_real("error_window_start");
     opt_settle_tol: opt_real("settle_tol");
     omega_min: real("omega_min");
     omega_max: real("omega_max");

@@ -97,7 +97,7 @@ fn summary_dict<'py>(py: Python<'py>, s: &Summary, diverged: bool) -> PyResult<B
     d.set_item("max_abs_s", s.max_abs_s)?;
     d.set_item("max_beta_dt", s.max_beta_dt)?;
     d.set_item("max_state", s.max_state)?;
-    d.set_item("settle_time", s.settle_time)?;
+    d.set_item("error_window_start", s.settle_time)?;
     d.set_item("settled_error", s.settled_error)?;
     d.set_item(
         "settled_error_per_plant",
@@ -105,6 +105,9 @@ fn summary_dict<'py>(py: Python<'py>, s: &Summary, diverged: bool) -> PyResult<B
     )?;
     d.set_item("settled_u0_gap", s.settled_u0_gap)?;
     d.set_item("settle_tol", s.settle_tol)?;
+    d.set_item("estimate_settling_time", s.settling_time)?;
+    // Deprecated aliases (one release): the old, easily confused names.
+    d.set_item("settle_time", s.settle_time)?;
     d.set_item("settling_time", s.settling_time)?;
     d.set_item("costs", opt_vec(py, &s.costs)?)?;
     d.set_item("worst_cost", s.worst_cost)?;
@@ -261,9 +264,10 @@ impl PyTrajectory {
         self.divergence.clone()
     }
     /// Summary numbers over every sample (a new dict each call): `steps`, `max_abs_s`,
-    /// `max_beta_dt`, `max_state`, `settle_time`, `settled_error` (max |x − x̂| for
-    /// t ≥ settle_time), `settled_error_per_plant`, `settled_u0_gap` (max |u0(x̂) − u0(x)|
-    /// for t ≥ settle_time), `settle_tol`, `settling_time` (None if never settled), `costs`,
+    /// `max_beta_dt`, `max_state`, `error_window_start`, `settled_error` (max |x − x̂| for
+    /// t ≥ error_window_start), `settled_error_per_plant`, `settled_u0_gap` (max |u0(x̂) − u0(x)|
+    /// for t ≥ error_window_start), `settle_tol`, `estimate_settling_time` (the first time from
+    /// which |x − x̂| stays ≤ settle_tol; None if never settled), `costs`,
     /// `worst_cost`, `designed_costs`, `designed_value`, `cost_rel_error` (achieved/designed
     /// − 1), `worst_cost_rel_error` (worst/value − 1), `diverged`; over the whole run:
     /// `t_c` (the designed convergence time, or 0.05 T when `t_c_designed` is False),
@@ -273,7 +277,9 @@ impl PyTrajectory {
     /// `max_gamma`; and `checks`, a list of dicts `name`, `passed` (True, False or None when
     /// not applicable), `value`, `threshold`, `detail`: `estimate_converged`, `sliding_kept`,
     /// `cost`, `gamma_within_q`, `x0_within_mu`, `horizon_within_design` (and `diverged`,
-    /// `estimate_consistent` when they fail). See docs/observer.md.
+    /// `estimate_consistent` when they fail). Deprecated aliases (removed in the next release):
+    /// `settle_time` (= `error_window_start`), `settling_time` (= `estimate_settling_time`).
+    /// See docs/observer.md.
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         py.import("copy")?
             .call_method1("deepcopy", (self.summary.bind(py),))
@@ -464,13 +470,14 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// controller sees (seeded by `noise_seed`; the recorded `y` is what it saw, x and the costs
 /// are the plant's).
 /// `record_every`: keep every k-th sample (and the last); summary numbers use every sample.
-/// `settle_time` (default T/2) starts the window of `settled_error`; `settle_tol` (default 5 %
-/// of max |x|) defines `settling_time`. A diverging loop raises `DivergenceError` with the
+/// `error_window_start` (default T/2) starts the window of `settled_error`; `settle_tol`
+/// (default 5 % of max |x|) defines `estimate_settling_time`. `settle_time` is the deprecated
+/// name of `error_window_start` (a `DeprecationWarning`; both at once is an `InvalidValueError`). A diverging loop raises `DivergenceError` with the
 /// partial trajectory as `err.trajectory`. Refused before the loop starts (`InvalidValueError`):
 /// `T < dt`, more than 1e9 samples, or a recording of more than 2^29 floats (raise
 /// `record_every`); see docs/errors.md.
 #[pyfunction]
-#[pyo3(signature = (ctrl, x0, gamma = None, T = None, full_state = false, record_every = 1, *, settle_time = None, settle_tol = None, noise = 0.0, noise_seed = 0))]
+#[pyo3(signature = (ctrl, x0, gamma = None, T = None, full_state = false, record_every = 1, *, error_window_start = None, settle_tol = None, noise = 0.0, noise_seed = 0, settle_time = None))]
 pub fn simulate(
     py: Python<'_>,
     ctrl: &Bound<'_, PyController>,
@@ -479,11 +486,17 @@ pub fn simulate(
     #[pyo3(from_py_with = args::opt_big_t)] T: Option<f64>,
     full_state: bool,
     #[pyo3(from_py_with = args::record_every)] record_every: i64,
-    #[pyo3(from_py_with = args::opt_settle_time)] settle_time: Option<f64>,
+    #[pyo3(from_py_with = args::opt_error_window_start)] error_window_start: Option<f64>,
     #[pyo3(from_py_with = args::opt_settle_tol)] settle_tol: Option<f64>,
     noise: f64,
     noise_seed: u64,
+    #[pyo3(from_py_with = args::opt_settle_time)] settle_time: Option<f64>,
 ) -> PyResult<PyTrajectory> {
+    let settle_time = args::deprecated_alias(
+        py,
+        ("error_window_start", error_window_start),
+        ("settle_time", settle_time),
+    )?;
     let c = ctrl.get();
     let n = c.ctrl.n();
     let x0: Vec<f64> = guarded(|| {
@@ -525,7 +538,7 @@ pub fn simulate(
             Some(record_every as usize),
             recorded_width(c),
         )?;
-        let settle_time = opt_nonneg(settle_time, "settle_time")?;
+        let settle_time = opt_nonneg(settle_time, "error_window_start")?;
         if let Some(tol) = settle_tol {
             if !(tol.is_finite() && tol > 0.0) {
                 return Err(Error::value(
