@@ -235,7 +235,7 @@ def execute(cfg: Any, out_dir: Optional[Path], *, out: Optional[TextIO] = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     t3 = time.perf_counter()
     figs = plots.paper_figures(trajs["output_feedback"], trajs.get("full_state"), des,
-                               system=system, which=cfg.figures)
+                               system=system, which=cfg.figures, ctrl=ctrl)
     data["figures"] = report.write_figures(out_dir, figs)
     timings["figures"] = time.perf_counter() - t3
     written = [out_dir / f["file"] for f in data["figures"].values()]

@@ -19,13 +19,18 @@ The paper's figures (spec §6):
 Notebook helpers: :func:`plot_trajectory` (an overview of one run) and :func:`plot_design`.
 Figures are :data:`FIGSIZE` inches at :data:`DPI` (``FIGSIZE_PX`` pixels) when saved by
 :func:`save`.
+
+Every axis is labelled (time in seconds, :data:`TIME_LABEL`; the quantity's symbol on the
+other axis), every figure has a title naming the paper's figure it mirrors, the legends are
+figure legends outside the axes (constrained layout), and the state, error and control figures
+have a zoom column on t ≤ :data:`ZOOM_TC` · t_c, where the estimate's transient is.
 """
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any, List, Optional, Sequence, Tuple, Union
+from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -33,6 +38,8 @@ __all__ = [
     "DPI",
     "FIGSIZE",
     "FIGSIZE_PX",
+    "TIME_LABEL",
+    "ZOOM_TC",
     "fig_states",
     "fig_error",
     "fig_u0",
@@ -50,20 +57,35 @@ FIGSIZE: Tuple[float, float] = (8.0, 6.0)
 DPI: int = 100
 #: Pixel size (width, height) of a saved figure: ``FIGSIZE · DPI``.
 FIGSIZE_PX: Tuple[int, int] = (int(FIGSIZE[0] * DPI), int(FIGSIZE[1] * DPI))
+#: Label of every time axis (the loop's time is in seconds).
+TIME_LABEL = "time t [s]"
+#: The zoom panels cover t ∈ [0, ZOOM_TC · t_c], t_c the observer's designed convergence time
+#: (``traj.summary()["t_c"]``, ``ctrl.gains["t_c"]``): the estimate's transient.
+ZOOM_TC = 4.0
 
 
 def _figure(pyplot: Optional[bool] = None, figsize: Tuple[float, float] = FIGSIZE) -> Any:
+    # Constrained layout keeps the figure legends (placed "outside") clear of the axes.
     use_plt = ("matplotlib.pyplot" in sys.modules) if pyplot is None else pyplot
     if use_plt:
         import matplotlib.pyplot as plt
 
-        return plt.figure(figsize=figsize, dpi=DPI)
+        return plt.figure(figsize=figsize, dpi=DPI, layout="constrained")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=figsize, dpi=DPI)
+    fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
+
+
+def _legend(fig: Any, handles: Sequence[Any], where: str = "lower", ncol: Optional[int] = None) -> None:
+    """One legend for the whole figure, outside every axes (under the title or under the
+    x labels), so that it never covers data."""
+    handles = [h for h in handles if not str(h.get_label()).startswith("_")]
+    if handles:
+        fig.legend(handles, [h.get_label() for h in handles], loc=f"outside {where} center",
+                   ncol=ncol or min(len(handles), 4), fontsize="small", frameon=False)
 
 
 def save(fig: Any, path: Union[str, Path]) -> Path:
@@ -102,22 +124,107 @@ def _as2d(a: np.ndarray) -> np.ndarray:
     return a.reshape(a.shape[0], -1)
 
 
+def _summary(traj: Any) -> dict:
+    s = getattr(traj, "summary", None)
+    if callable(s):
+        s = s()
+    return dict(s) if isinstance(s, dict) else {}
+
+
+def _t_c(traj: Any) -> Optional[float]:
+    v = _summary(traj).get("t_c")
+    return float(v) if isinstance(v, (int, float)) and np.isfinite(v) and v > 0 else None
+
+
+def _zoom_end(traj: Any, t: np.ndarray) -> float:
+    """The end of the zoom on the transient: ZOOM_TC · t_c (5 % of the run without t_c), at
+    least a few recorded samples."""
+    tc = _t_c(traj)
+    end = ZOOM_TC * tc if tc is not None else 0.05 * float(t[-1])
+    if t.size > 8:
+        end = max(end, float(t[min(8, t.size - 1)]))
+    return min(end, float(t[-1]))
+
+
+def _positive(v: np.ndarray) -> np.ndarray:
+    """``v`` with zeros as NaN: a log axis cannot show them (s(0) = 0, x̂ = x in a full-state run)."""
+    return np.where(v > 0, v, np.nan)
+
+
+def _mark_t_c(ax: Any, traj: Any) -> Any:
+    tc = _t_c(traj)
+    if tc is None:
+        return None
+    return ax.axvline(tc, color="0.4", ls=":", lw=0.9, label=r"$t_c$ (designed convergence of $\hat x$)")
+
+
+def _state_panels(fig: Any, rows: int) -> Tuple[List[Any], List[Any]]:
+    """``rows`` × 2 axes: the whole run on the left, the zoom on the transient on the right,
+    each column sharing its time axis."""
+    gs = fig.add_gridspec(rows, 2, width_ratios=(3.0, 1.4))
+    left: List[Any] = []
+    right: List[Any] = []
+    for i in range(rows):
+        left.append(fig.add_subplot(gs[i, 0], sharex=left[0] if left else None))
+        right.append(fig.add_subplot(gs[i, 1], sharex=right[0] if right else None))
+    for col in (left, right):
+        for ax in col[:-1]:
+            ax.tick_params(labelbottom=False)
+        col[-1].set_xlabel(TIME_LABEL)
+    for ax in left + right:
+        ax.grid(alpha=0.3, which="both")
+    return left, right
+
+
+def _zoom_titles(left: Sequence[Any], right: Sequence[Any], t_z: float) -> None:
+    left[0].set_title("whole run", fontsize="medium")
+    right[0].set_title(f"zoom: t ≤ {t_z:.3g} s", fontsize="medium")
+
+
+def _paper_fig(k: int) -> str:
+    return f"paper Fig. {k}"
+
+
 def fig_states(traj: Any, plant: int = 0, *, system: Any = None, pyplot: Optional[bool] = None) -> Any:
     """Plant ``plant``'s (0-based) state x_a(t) against the estimate x̂_a(t): the paper's
     Figs. 1–3 (one per plant). x̂ = x̃ + H⁺ V is the hierarchical observer's output (spec §3,
-    eq. (47)); in a full-state run it equals x."""
+    eq. (47)); in a full-state run it equals x.
+
+    One row per state component and a last row with ‖x_a − x̂_a‖ on a log scale; the left
+    column is the whole run, the right one zooms on t ≤ :data:`ZOOM_TC` · t_c, where the
+    estimate converges (a transient of a few hundredths of a second in the paper's example)."""
     offs = plant_offsets(traj, system)
     lo, hi = offs[plant], offs[plant + 1]
     t, x, xh = _arrays(traj, "t", "x", "x_hat")
+    t_z = _zoom_end(traj, t)
+    z = t <= t_z
     fig = _figure(pyplot)
-    axes = fig.subplots(hi - lo, 1, sharex=True, squeeze=False)[:, 0]
-    for i, ax in enumerate(axes):
-        ax.plot(t, x[:, lo + i], color="C0", lw=1.4, label=f"$x_{{{plant + 1},{i + 1}}}$")
-        ax.plot(t, xh[:, lo + i], color="C3", lw=1.0, ls="--", label=f"$\\hat x_{{{plant + 1},{i + 1}}}$")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize="small")
-    axes[-1].set_xlabel("t")
-    fig.suptitle(f"Plant {plant + 1}: state x and estimate $\\hat x$ (output feedback)")
+    left, right = _state_panels(fig, hi - lo + 1)
+    handles: List[Any] = []
+    for i in range(hi - lo):
+        sym = f"{plant + 1},{i + 1}"
+        for ax, m in ((left[i], slice(None)), (right[i], z)):
+            h1 = ax.plot(t[m], x[m, lo + i], color="C0", lw=1.4, label=r"state $x$")[0]
+            h2 = ax.plot(t[m], xh[m, lo + i], color="C3", lw=1.0, ls="--", label=r"estimate $\hat x$")[0]
+            ax.set_ylabel(f"$x_{{{sym}}}$, $\\hat x_{{{sym}}}$")
+        if i == 0:
+            handles = [h1, h2]
+    err = np.linalg.norm(x[:, lo:hi] - xh[:, lo:hi], axis=1)
+    ylab = f"$\\|x_{{{plant + 1}}} - \\hat x_{{{plant + 1}}}\\|$"
+    for ax, m in ((left[-1], slice(None)), (right[-1], z)):
+        ax.semilogy(t[m], _positive(err[m]), color="C2", lw=0.9, label=r"$\|x - \hat x\|$ (log scale)")
+        ax.set_ylabel(ylab)
+        if not np.any(err[m] > 0):
+            ax.text(0.5, 0.5, r"$\hat x = x$", ha="center", va="center", transform=ax.transAxes)
+    handles.append(left[-1].get_lines()[0])
+    for ax in right:
+        tc = _mark_t_c(ax, traj)
+    if tc is not None:
+        handles.append(tc)
+    _zoom_titles(left, right, t_z)
+    fig.suptitle(f"{_paper_fig(plant + 1) if plant < 3 else 'as paper Figs. 1–3'}: plant {plant + 1}, "
+                 f"state $x_{{{plant + 1}}}$ and estimate $\\hat x_{{{plant + 1}}}$ from outputs only")
+    _legend(fig, handles)
     return fig
 
 
@@ -125,29 +232,43 @@ def fig_error(
     traj: Any, component: int = 2, *, system: Any = None, pyplot: Optional[bool] = None
 ) -> Any:
     """Component ``component`` (0-based; the paper's Fig. 4 shows the third, 2) of the
-    estimation error x_a − x̂_a for every plant. A plant with fewer states shows its last one."""
+    estimation error x_a − x̂_a for every plant (one row each; the right column zooms on
+    t ≤ :data:`ZOOM_TC` · t_c). A plant with fewer states shows its last one."""
     offs = plant_offsets(traj, system)
     t, x, xh = _arrays(traj, "t", "x", "x_hat")
+    t_z = _zoom_end(traj, t)
+    z = t <= t_z
     e = x - xh
     N = len(offs) - 1
     fig = _figure(pyplot)
-    axes = fig.subplots(N, 1, sharex=True, squeeze=False)[:, 0]
-    for a, ax in enumerate(axes):
+    left, right = _state_panels(fig, N)
+    handles: List[Any] = []
+    for a in range(N):
         n_a = offs[a + 1] - offs[a]
         c = min(component, n_a - 1)
-        ax.plot(t, e[:, offs[a] + c], color=f"C{a}", lw=1.0)
-        ax.axhline(0.0, color="k", lw=0.5)
-        ax.set_ylabel(f"$x_{{{a + 1},{c + 1}}} - \\hat x_{{{a + 1},{c + 1}}}$")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t")
-    fig.suptitle(f"Estimation error x − $\\hat x$, component {component + 1} of each plant"
-                 + (" (or its last)" if any(offs[a + 1] - offs[a] <= component for a in range(N)) else ""))
+        for ax, m in ((left[a], slice(None)), (right[a], z)):
+            h = ax.plot(t[m], e[m, offs[a] + c], color=f"C{a}", lw=1.0, label=f"plant {a + 1}")[0]
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.set_ylabel(f"$e_{{{a + 1},{c + 1}}} = x_{{{a + 1},{c + 1}}} - \\hat x_{{{a + 1},{c + 1}}}$",
+                          fontsize="small")
+        handles.append(h)
+    tc = None
+    for ax in right:
+        tc = _mark_t_c(ax, traj)
+    if tc is not None:
+        handles.append(tc)
+    _zoom_titles(left, right, t_z)
+    last = " (or its last)" if any(offs[a + 1] - offs[a] <= component for a in range(N)) else ""
+    fig.suptitle(f"{_paper_fig(4)}: estimation error $e = x - \\hat x$, component {component + 1} "
+                 f"of each plant{last}")
+    _legend(fig, handles)
     return fig
 
 
 def fig_u0(traj: Any, full_state: Any = None, *, pyplot: Optional[bool] = None) -> Any:
     """The min-max LQ control u0 (spec §4, eqs. (50), (54)): ``u0(x)`` with the full state against
-    ``u0(x̂)`` from outputs only (the paper's Fig. 5).
+    ``u0(x̂)`` from outputs only (the paper's Fig. 5); the right column zooms on
+    t ≤ :data:`ZOOM_TC` · t_c, where u0(x̂) differs while x̂ converges.
 
     Parameters
     ----------
@@ -166,75 +287,148 @@ def fig_u0(traj: Any, full_state: Any = None, *, pyplot: Optional[bool] = None) 
         tf, uf = _arrays(traj, "t", "u0_true")
         ref_label = "along the same run"
     uf = _as2d(uf)
+    t_z = _zoom_end(traj, t)
+    z, zf = t <= t_z, tf <= t_z
     fig = _figure(pyplot)
-    axes = fig.subplots(u0.shape[1], 1, sharex=True, squeeze=False)[:, 0]
-    for j, ax in enumerate(axes):
+    left, right = _state_panels(fig, u0.shape[1])
+    handles: List[Any] = []
+    for j in range(u0.shape[1]):
         sub = f"{{0,{j + 1}}}" if u0.shape[1] > 1 else "0"
-        ax.plot(tf, uf[:, j], color="C0", lw=1.4, label=f"$u_{sub}(x)$, {ref_label}")
-        ax.plot(t, u0[:, j], color="C3", lw=1.0, ls="--", label=f"$u_{sub}(\\hat x)$, outputs only")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
-    axes[-1].set_xlabel("t")
-    fig.suptitle("Min-max LQ control $u_0$: full state against output feedback")
+        for ax, m, mf in ((left[j], slice(None), slice(None)), (right[j], z, zf)):
+            h1 = ax.plot(tf[mf], uf[mf, j], color="C0", lw=1.4, label=f"$u_0(x)$, {ref_label}")[0]
+            h2 = ax.plot(t[m], u0[m, j], color="C3", lw=1.0, ls="--", label=r"$u_0(\hat x)$, outputs only")[0]
+            ax.set_ylabel(f"$u_{sub}$")
+        if j == 0:
+            handles = [h1, h2]
+    tc = None
+    for ax in right:
+        tc = _mark_t_c(ax, traj)
+    if tc is not None:
+        handles.append(tc)
+    _zoom_titles(left, right, t_z)
+    fig.suptitle(f"{_paper_fig(5)}: min-max LQ control $u_0$, full state against output feedback")
+    _legend(fig, handles)
     return fig
 
 
-def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] = None) -> Any:
+def _profile_at(prof: Any, t: np.ndarray) -> Optional[np.ndarray]:
+    """A gain profile of ``ctrl.gains`` (``{"constant": c}``, ``{"exp": {c0, c1, rate}}``,
+    ``{"table": {t0, h, width, values}}``, linear between nodes) at the times ``t``; the
+    largest component when it has several. None if ``prof`` is not one."""
+    if isinstance(prof, (int, float)):
+        return np.full(t.shape, float(prof))
+    if not isinstance(prof, Mapping):
+        return None
+    if "constant" in prof:
+        return np.full(t.shape, float(np.max(prof["constant"])))
+    if "exp" in prof:
+        e = prof["exp"]
+        return float(np.max(e["c0"])) + float(np.max(e["c1"])) * np.exp(-float(e["rate"]) * t)
+    if "table" in prof:
+        tab = prof["table"]
+        vals = np.asarray(tab["values"], dtype=float)
+        width = max(int(tab.get("width", 1) or 1), 1)
+        vals = vals.reshape(-1, width).max(axis=1)
+        nodes = float(tab.get("t0", 0.0)) + float(tab["h"]) * np.arange(vals.size)
+        return np.interp(t, nodes, vals)
+    return None
+
+
+def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] = None,
+          ctrl: Any = None) -> Any:
     """|s_j(t)| of the output integral sliding variable ``s = G y + σ`` (spec §2, eqs. (11), (13)) on a
-    log scale; zeros (s(0) = 0 exactly) are not drawn. ``beta_dt`` (default: ``max β·dt`` from
-    ``traj.summary()`` when available) is drawn as the O(β dt) reference of a sampled sliding
-    mode."""
-    t, s = _arrays(traj, "t", "s")
+    log scale; zeros (s(0) = 0 exactly) are not drawn.
+
+    The reference is β(t)·dt, the width of a sampled sliding mode, from ``ctrl.gains["beta"]``
+    when ``ctrl`` (the :class:`oism.Controller` of the run) is given, else the constant
+    ``beta_dt`` (default: ``max β·dt`` of ``traj.summary()``). Within one sample s also drifts
+    by the matched disturbance, so |s| stays within about (β(t) + |γ(t)|)·dt and crosses
+    β(t)·dt where |γ| is large (on the demo: by up to 76 %, where γ = sin t ≈ ±1). At t ≈ 0,
+    |s| ≈ β(0)·dt: β is large while the observer error is (t ≲ t_c); the figure says so when
+    it happens."""
+    t, s, g = _arrays(traj, "t", "s", "gamma")
     s = np.abs(_as2d(s))
-    if beta_dt is None:
+    g = np.abs(_as2d(g)).max(axis=1)
+    beta_t: Optional[np.ndarray] = None
+    if ctrl is not None:
+        gains = dict(getattr(ctrl, "gains", None) or {})
+        b = _profile_at(gains.get("beta"), t)
+        if b is not None:
+            beta_t = b * float(ctrl.dt)
+    if beta_t is None and beta_dt is None:
         v: Any = _summary(traj).get("max_beta_dt")
         beta_dt = float(v) if isinstance(v, (int, float)) else None
     fig = _figure(pyplot)
     ax = fig.subplots()
+    handles: List[Any] = []
     for j in range(s.shape[1]):
-        v = np.where(s[:, j] > 0, s[:, j], np.nan)
-        ax.semilogy(t, v, lw=0.8, color=f"C{j}", label=f"$|s_{{{j + 1}}}(t)|$")
-    if beta_dt and np.isfinite(beta_dt) and beta_dt > 0:
-        ax.axhline(beta_dt, color="k", ls=":", lw=1.0, label=r"max $\beta\,dt$")
-    ax.set_xlabel("t")
-    ax.set_ylabel("|s|")
+        handles.append(ax.semilogy(t, _positive(s[:, j]), lw=0.8, color=f"C{j}", label=f"$|s_{{{j + 1}}}(t)|$")[0])
+    top = float(np.nanmax(s)) if np.any(s > 0) else 1.0
+    if beta_t is not None:
+        handles.append(ax.semilogy(t, beta_t, color="k", ls="--", lw=1.0, label=r"$\beta(t)\,dt$")[0])
+        if np.any(g > 0):
+            handles.append(ax.semilogy(t, beta_t + g * float(ctrl.dt), color="0.5", ls=":", lw=1.0,
+                                       label=r"$(\beta(t) + |\gamma(t)|)\,dt$: drift of one sample")[0])
+    elif beta_dt and np.isfinite(beta_dt) and beta_dt > 0:
+        handles.append(ax.axhline(beta_dt, color="k", ls=":", lw=1.0, label=r"max $\beta\,dt$"))
+    tc = _t_c(traj)
+    if tc is not None and t.size > 2:
+        handles.append(ax.axvspan(0.0, min(tc, float(t[-1])), color="0.85", alpha=0.6, lw=0,
+                                  label=r"$t < t_c$: $\hat x$ converging"))
+    # The first samples: |s| ≈ β(0) dt, far above the later level when β is raised at the start.
+    if beta_t is not None and tc is not None and np.any(t > 2 * tc):
+        early, later = float(np.max(beta_t[t <= tc])), float(np.median(beta_t[t > 2 * tc]))
+        if early > 2 * later:
+            k0 = int(np.nanargmax(np.where(t <= tc, s.max(axis=1), np.nan)))
+            ax.annotate(f"t ≈ 0: |s| ≈ β(0)·dt = {early:.1e}, β raised ×{early / later:.1f}\n"
+                        f"while $\\hat x$ converges (t < $t_c$ = {tc:.3g} s)",
+                        xy=(float(t[k0]), float(s[k0].max())), xytext=(0.12, 0.97),
+                        textcoords="axes fraction", va="top", fontsize="small",
+                        arrowprops=dict(arrowstyle="->", lw=0.8))
+    ax.set_ylim(top=top * 30.0)  # room above the data for the annotation
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel(r"$|s_j(t)|$ (log scale)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="best", fontsize="small")
-    fig.suptitle("Sliding variable s(t): no reaching phase, |s| = O(β dt)")
+    ax.set_title(r"sampled sliding mode: $s(0) = 0$, $|s| = O(\beta\,dt)$", fontsize="medium")
+    fig.suptitle("Sliding variable s = G y + σ: no reaching phase (not a figure of the paper)")
+    _legend(fig, handles, where="lower", ncol=2)
     return fig
-
-
-def _summary(traj: Any) -> dict:
-    s = getattr(traj, "summary", None)
-    if callable(s):
-        s = s()
-    return dict(s) if isinstance(s, dict) else {}
 
 
 def fig_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
     """The min-max LQ design (spec §4): the weights λ* on the simplex, the plant costs h_a(λ*)
-    against the value V* (plants with λ*_a > 0 are equalised at V*), and per iteration the
-    certified bracket ``D(λ_k) ≤ V* ≤ J(λ_k)`` (dual and upper bound) with the gap ``J − D``."""
+    against the value V* (the active plants, λ*_a > 0, are equalised at V*), and per iteration
+    the certified bracket ``D(λ_k) ≤ V* ≤ J(λ_k)`` (dual and upper bound) with the gap ``J − D``
+    on a log scale, floored at ε·V* (ε the machine epsilon) so that a gap of 0 stays visible."""
+    from matplotlib.patches import Patch
+
     w = np.asarray(des.weights, dtype=float)
     h = np.asarray(des.costs, dtype=float)
+    value = float(des.value)
     N = w.shape[0]
     idx = np.arange(1, N + 1)
+    active = w > 1e-9
+    colors = ["C1" if a else "C7" for a in active]
     fig = _figure(pyplot)
     gs = fig.add_gridspec(2, 2)
     ax_w = fig.add_subplot(gs[0, 0])
     ax_h = fig.add_subplot(gs[0, 1])
     ax_it = fig.add_subplot(gs[1, :])
-    ax_w.bar(idx, w, color="C0")
+    ax_w.bar(idx, w, color=colors)
     ax_w.set_xticks(idx)
     ax_w.set_xlabel("plant a")
-    ax_w.set_title(r"weights $\lambda^*_a$")
+    ax_w.set_ylabel(r"$\lambda^*_a$")
+    ax_w.set_title(r"weights $\lambda^*$ on the simplex", fontsize="medium")
     ax_w.set_ylim(0, 1)
-    ax_h.bar(idx, h, color=["C1" if wa > 1e-9 else "C7" for wa in w])
-    ax_h.axhline(float(des.value), color="k", ls="--", lw=1.0, label=f"V* = {float(des.value):.4f}")
+    ax_h.bar(idx, h, color=colors)
+    v_line = ax_h.axhline(value, color="k", ls="--", lw=1.0, label=f"V* = {value:.4f}")
     ax_h.set_xticks(idx)
     ax_h.set_xlabel("plant a")
-    ax_h.set_title(r"costs $h_a(\lambda^*)$")
-    ax_h.legend(loc="lower right", fontsize="small")
+    ax_h.set_ylabel(r"$h_a(\lambda^*)$")
+    ax_h.set_ylim(0, max(float(np.max(h)) if h.size else 0.0, value) * 1.1 or 1.0)
+    ax_h.set_title(r"costs $h_a(\lambda^*)$", fontsize="medium")
+    handles: List[Any] = [Patch(color="C1", label=r"active plant ($\lambda^*_a > 0$)"),
+                          Patch(color="C7", label=r"inactive plant ($\lambda^*_a = 0$)"), v_line]
     hist = list(getattr(des, "history", []) or [])
     if hist:
         k = np.arange(1, len(hist) + 1)
@@ -242,30 +436,33 @@ def fig_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
         dual = np.array([float(e.get("dual", np.nan)) for e in hist])
         best_up = np.minimum.accumulate(np.where(np.isfinite(upper), upper, np.inf))
         best_lo = np.maximum.accumulate(np.where(np.isfinite(dual), dual, -np.inf))
-        ax_it.plot(k, best_up, "o-", color="C3", ms=3, label=r"best $J(\lambda_k)$ (upper)")
-        ax_it.plot(k, best_lo, "s-", color="C0", ms=3, label=r"best $D(\lambda_k)$ (lower)")
+        handles.append(ax_it.plot(k, best_up, "o-", color="C3", ms=3, label=r"best $J(\lambda_k)$ (upper)")[0])
+        handles.append(ax_it.plot(k, best_lo, "s-", color="C0", ms=3, label=r"best $D(\lambda_k)$ (lower)")[0])
         ax_it.set_xlabel("Riccati solve k")
-        ax_it.set_ylabel("value")
+        ax_it.set_ylabel("cost bound")
         ax_it.grid(alpha=0.3)
-        gap = best_up - best_lo
+        floor = np.finfo(float).eps * max(abs(value), np.finfo(float).tiny)
+        gap = np.where(np.isfinite(best_up - best_lo), np.maximum(best_up - best_lo, floor), np.nan)
         ax2 = ax_it.twinx()
-        ax2.semilogy(k, np.where(gap > 0, gap, np.nan), color="C2", lw=0.8, ls=":", label="gap J − D")
-        ax2.set_ylabel("gap")
-        lines = ax_it.get_lines() + ax2.get_lines()
-        ax_it.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize="small")
+        handles.append(ax2.semilogy(k, gap, color="C2", lw=0.9, ls=":", marker=".", ms=4,
+                                    label=f"gap J − D (log, floored at ε·V* = {floor:.1e})")[0])
+        ax2.set_ylabel("gap J − D")
     else:
         ax_it.text(0.5, 0.5, "no iteration history", ha="center", va="center", transform=ax_it.transAxes)
-    ax_it.set_title(f"certified gap {float(des.gap):.2e} after {int(des.iterations)} solves")
-    fig.suptitle("Min-max LQ design")
-    fig.tight_layout()
+        ax_it.set_xlabel("Riccati solve k")
+        ax_it.set_ylabel("cost bound")
+    ax_it.set_title(f"certified bracket: gap {float(des.gap):.2e} after {int(des.iterations)} solves",
+                    fontsize="medium")
+    fig.suptitle("Min-max LQ design (the paper's eqs. (50)–(53); not a figure of the paper)")
+    _legend(fig, handles, where="lower", ncol=3)
     return fig
 
 
 def plot_trajectory(
     traj: Any, *, system: Any = None, pyplot: Optional[bool] = None, title: Optional[str] = None
 ) -> Any:
-    """An overview of one closed-loop run (for notebooks): per plant |x_a| and |x_a − x̂_a|
-    (log), the control u = u0 + u1 (spec §2), |s(t)| (log) and γ(t).
+    """An overview of one closed-loop run (for notebooks): per plant ‖x_a‖ and ‖x_a − x̂_a‖
+    (log), the control u = u0 + u1 (spec §2) with −γ, and |s(t)| (log).
 
     Parameters
     ----------
@@ -281,36 +478,46 @@ def plot_trajectory(
     fig = _figure(pyplot)
     axes = fig.subplots(2, 2, sharex=True)
     ax_x, ax_e, ax_u, ax_s = axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]
+    handles: List[Any] = []
     for a in range(len(offs) - 1):
         blk = slice(offs[a], offs[a + 1])
-        ax_x.plot(t, np.linalg.norm(x[:, blk], axis=1), color=f"C{a}", lw=1.0, label=f"plant {a + 1}")
+        handles.append(ax_x.plot(t, np.linalg.norm(x[:, blk], axis=1), color=f"C{a}", lw=1.0, label=f"plant {a + 1}")[0])
         err = np.linalg.norm(x[:, blk] - xh[:, blk], axis=1)
-        ax_e.semilogy(t, np.where(err > 0, err, np.nan), color=f"C{a}", lw=0.8, label=f"plant {a + 1}")
-    ax_x.set_title(r"$|x_a(t)|$")
-    ax_x.legend(fontsize="small")
-    ax_e.set_title(r"$|x_a - \hat x_a|$")
+        ax_e.semilogy(t, _positive(err), color=f"C{a}", lw=0.8)
+    ax_x.set_title(r"state norm per plant", fontsize="medium")
+    ax_x.set_ylabel(r"$\|x_a(t)\|$")
+    ax_e.set_title(r"estimation error (log scale)", fontsize="medium")
+    ax_e.set_ylabel(r"$\|x_a - \hat x_a\|$")
     for j in range(u.shape[1]):
-        ax_u.plot(t, u[:, j], color="0.7", lw=0.4, label="u" if j == 0 else None)
-        ax_u.plot(t, u0[:, j], color=f"C{j}", lw=1.2, label=f"$u_{{0,{j + 1}}}$")
-        ax_u.plot(t, -g[:, j], color=f"C{j}", lw=0.8, ls=":", label=f"$-\\gamma_{{{j + 1}}}$")
-    ax_u.set_title(r"control $u = u_0 + u_1$")
-    ax_u.legend(fontsize="small")
+        hu = ax_u.plot(t, u[:, j], color="0.7", lw=0.4, label=r"$u = u_0 + u_1$")[0]
+        h0 = ax_u.plot(t, u0[:, j], color=f"C{j}", lw=1.2, label=r"$u_0$")[0]
+        hg = ax_u.plot(t, -g[:, j], color=f"C{j}", lw=0.8, ls=":", label=r"$-\gamma$")[0]
+        if j == 0:
+            handles += [hu, h0, hg]
+    ax_u.set_title("control (one colour per input)", fontsize="medium")
+    ax_u.set_ylabel(r"$u_j$, $u_{0,j}$, $-\gamma_j$")
     for j in range(s.shape[1]):
-        v = np.abs(s[:, j])
-        ax_s.semilogy(t, np.where(v > 0, v, np.nan), color=f"C{j}", lw=0.8)
-    ax_s.set_title(r"$|s(t)|$")
+        ax_s.semilogy(t, _positive(np.abs(s[:, j])), color=f"C{j}", lw=0.8)
+    ax_s.set_title("sliding variable (log scale)", fontsize="medium")
+    ax_s.set_ylabel(r"$|s_j(t)|$")
     for ax in axes.ravel():
         ax.grid(alpha=0.3)
     for ax in axes[1]:
-        ax.set_xlabel("t")
+        ax.set_xlabel(TIME_LABEL)
     fig.suptitle(title or "Closed loop (output integral sliding mode + min-max LQ)")
-    fig.tight_layout()
+    _legend(fig, handles, where="lower", ncol=min(len(handles), 6))
     return fig
 
 
 def plot_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
     """The design figure of :func:`fig_design` (for notebooks: ``oism.plots.plot_design(des)``)."""
     return fig_design(des, pyplot=pyplot)
+
+
+#: Caption of the |s| figure (why |s| can exceed β·dt, measured on the demo; see :func:`fig_s`).
+S_CAPTION = ("|s(t)| on a log scale: s(0) = 0 (no reaching phase) and |s| = O(β dt). At t ≈ 0 |s| ≈ β(0)·dt, "
+             "higher than later because β is raised while the estimate converges (t < t_c); "
+             "elsewhere |s| may cross β(t)·dt by the drift |γ|·dt of one sample")
 
 
 def paper_figures(
@@ -320,8 +527,10 @@ def paper_figures(
     *,
     system: Any = None,
     which: Sequence[str] = ("states", "error", "u0", "s", "design"),
+    ctrl: Any = None,
 ) -> List[Tuple[str, str, Any]]:
-    """The figures of an end-to-end run as ``(stem, caption, Figure)``, in the paper's order."""
+    """The figures of an end-to-end run as ``(stem, caption, Figure)``, in the paper's order;
+    ``ctrl`` (the run's controller) gives β(t) to the |s| figure."""
     out: List[Tuple[str, str, Any]] = []
     offs = plant_offsets(traj, system)
     if "states" in which:
@@ -329,16 +538,16 @@ def paper_figures(
             out.append(
                 (
                     f"fig{a + 1}_plant{a + 1}_states",
-                    f"Plant {a + 1}: x against the estimate x̂ (paper Figs. 1–3)",
+                    f"Plant {a + 1}: x against the estimate x̂, with ‖x − x̂‖ (log) and a zoom on the transient (paper Figs. 1–3)",
                     fig_states(traj, a, system=system, pyplot=False),
                 )
             )
     if "error" in which:
-        out.append(("fig4_error", "Third component of x − x̂ for each plant (paper Fig. 4)", fig_error(traj, system=system, pyplot=False)))
+        out.append(("fig4_error", "Third component of x − x̂ for each plant, with a zoom on the transient (paper Fig. 4)", fig_error(traj, system=system, pyplot=False)))
     if "u0" in which:
         out.append(("fig5_u0", "u0(x) with the full state against u0(x̂) from outputs (paper Fig. 5)", fig_u0(traj, full_state, pyplot=False)))
     if "s" in which:
-        out.append(("s_log", "|s(t)| on a log scale: s(0) = 0, |s| = O(β dt)", fig_s(traj, pyplot=False)))
+        out.append(("s_log", S_CAPTION, fig_s(traj, pyplot=False, ctrl=ctrl)))
     if "design" in which and design is not None:
-        out.append(("design", "Min-max design: λ*, h(λ*) against V*, certified bracket per iteration", fig_design(design, pyplot=False)))
+        out.append(("design", "Min-max design: λ* (active/inactive plants), h(λ*) against V*, certified bracket and gap per iteration", fig_design(design, pyplot=False)))
     return out
