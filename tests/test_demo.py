@@ -180,7 +180,8 @@ def test_plot_helpers(short_run: Tuple[Any, Any, Any], tmp_path: Path) -> None:
     for name, fig in figs.items():
         path = plots.save(fig, tmp_path / f"{name}.png")
         assert report.png_size(path) == plots.FIGSIZE_PX, name
-    assert len(figs["states"].axes) == 3 and len(figs["error"].axes) == 3
+    # A row per state component and one for ‖x − x̂‖ (log), each with its zoom on the transient.
+    assert len(figs["states"].axes) == 2 * (3 + 1) and len(figs["error"].axes) == 2 * 3
     # Plain arrays with the same attributes work too (duck typing; no pyclass needed).
     fake = type("T", (), {k: np.asarray(getattr(traj, k)) for k in ("t", "x", "x_hat", "u", "u0", "s", "gamma", "u0_true", "y")})()
     plots.plot_trajectory(fake, system=ex.system, pyplot=False)

@@ -239,10 +239,15 @@ def execute(cfg: Any, out_dir: Optional[Path], *, out: Optional[TextIO] = None,
     data["figures"] = report.write_figures(out_dir, figs)
     timings["figures"] = time.perf_counter() - t3
     written = [out_dir / f["file"] for f in data["figures"].values()]
+    report_data: Mapping[str, Any] = data
     if cfg.summary:
-        written.append(report.write_summary(out_dir / "summary.json", data))
+        # summary.json stays small: the gain tables and profiles go to gains.json.
+        small, full_gains = report.split_gains(data, "gains.json")
+        written.append(report.write_summary(out_dir / "summary.json", small))
+        written.append(report.write_summary(out_dir / "gains.json", full_gains))
+        report_data = dict(small, controller=dict(small["controller"], gains=data["controller"]["gains"]))
     if cfg.report:
-        written.append(report.write_report(out_dir / "report.md", data))
+        written.append(report.write_report(out_dir / "report.md", report_data))
     print(f"wrote {len(written)} files to {out_dir}:", file=out)
     for p in written:
         print(f"  {p}", file=out)
