@@ -503,6 +503,7 @@ class SweepResult:
                     ax.axvline(x, color="k", linestyle=style, label=f"{_plabel(p)} = {x:.3g}")
                 ax.legend(fontsize="small")
             ax.set_title(title)
+            ax.set_xlabel(m)
             ax.set_ylabel("runs")
         n_div = int(np.count_nonzero(self.columns["diverged"]))
         fig.suptitle(f"{len(self)} runs, seed {self.seed}" + (f", {n_div} diverged" if n_div else ""))
