@@ -520,8 +520,7 @@ def reported_keys(data: Mapping[str, Any]) -> List[Tuple[str, str]]:
             add("check", chk)
     for f in (data.get("figures") or {}).values():
         add("figure", f)
-    seen: set = set()
-    return [k for k in out if not (k in seen or seen.add(k))]
+    return list(dict.fromkeys(out))  # first occurrence of each, in order
 
 
 def missing_glossary(data: Mapping[str, Any]) -> List[str]:
