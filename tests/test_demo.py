@@ -72,6 +72,11 @@ def check_artefacts(out: Path, des: Any, n_plants: int, stdout: str) -> Dict[str
             assert s["steps"] == round(data["simulation"]["T"] / data["controller"]["dt"])
     assert data["simulation"]["rows"] <= 2 * 5000 + 2  # record_every keeps arrays small
 
+    # The gain tables are in gains.json; every key of both files has a line in report.md's glossary.
+    gains = json.loads((out / "gains.json").read_text(encoding="utf-8"))
+    assert set(data["controller"]["gains"]) | set(data["controller"]["gains_in_file"]) == set(gains)
+    assert report.missing_glossary(data) == [] and report.missing_glossary({"controller": {"gains": gains}}) == []
+
     # report.md embeds every figure.
     md = (out / "report.md").read_text(encoding="utf-8")
     for f in data["figures"].values():
