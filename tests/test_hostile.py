@@ -236,7 +236,8 @@ BASELINES: dict[str, Baseline] = {
     ),
     "simulate": lambda w: (
         _oism.simulate, [w["ctrl"], w["x0"]],
-        dict(gamma=None, T=0.005, full_state=False, record_every=1, settle_time=None, settle_tol=None),
+        dict(gamma=None, T=0.005, full_state=False, record_every=1, error_window_start=None, settle_tol=None,
+             settle_time=None),
     ),
     "sweep_runs": lambda w: (
         _oism.sweep_runs, [w["ctrl"], [0, 1]],

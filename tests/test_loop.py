@@ -46,7 +46,7 @@ def x0_off(ex: oism.examples.Example) -> np.ndarray:
 @pytest.fixture(scope="module")
 def full_run(ctrl: oism.Controller, ex: oism.examples.Example) -> oism.Trajectory:
     """The one full-horizon run (T = 5), from the design's x(0), γ = sin t."""
-    return oism.simulate(ctrl, ex.x0, oism.Sine(1.0, 1.0), settle_time=2.5)
+    return oism.simulate(ctrl, ex.x0, oism.Sine(1.0, 1.0), error_window_start=2.5)
 
 
 def _same(a: oism.Trajectory, b: oism.Trajectory) -> None:
@@ -207,15 +207,15 @@ def test_starts_on_the_surface_and_slides(ctrl: oism.Controller, x0_off: np.ndar
 
 def test_estimate_settles_under_the_documented_bound(ctrl: oism.Controller, x0_off: np.ndarray) -> None:
     # docs/observer.md: settled error ≤ 0.01 for t ≥ 2.5 at dt = 1e-4 (measured ≈ 1e-3).
-    tr = oism.simulate(ctrl, x0_off, T=3.0, settle_time=2.5, record_every=10)
+    tr = oism.simulate(ctrl, x0_off, T=3.0, error_window_start=2.5, record_every=10)
     s = tr.summary()
-    assert s["settle_time"] == 2.5
+    assert s["error_window_start"] == 2.5
     assert s["settled_error"] <= 0.01, s["settled_error"]
     late = tr.t >= 2.5
     err = np.linalg.norm(tr.x - tr.x_hat, axis=1)
     assert err[late].max() <= s["settled_error"]
     assert s["settled_error_per_plant"].shape == (3,)
-    assert s["settling_time"] is not None and s["settling_time"] < 1.0
+    assert s["estimate_settling_time"] is not None and s["estimate_settling_time"] < 1.0
     assert s["settled_u0_gap"] <= 0.01
     # x̂ started at x̃(0) = 0, far from the true state.
     assert err[0] > 0.5
@@ -279,7 +279,7 @@ def test_x0_none_is_the_nominal_state(ctrl: oism.Controller, ex: oism.examples.E
         (dict(x0=np.full(9, np.nan)), oism.InvalidValueError, "x0"),
         (dict(T=-1.0), oism.InvalidValueError, "T"),
         (dict(record_every=0), oism.InvalidValueError, "record_every"),
-        (dict(settle_time=np.inf), oism.InvalidValueError, "settle_time"),
+        (dict(error_window_start=np.inf), oism.InvalidValueError, "error_window_start"),
         (dict(settle_tol=0.0), oism.InvalidValueError, "settle_tol"),
         (dict(gamma=oism.Sine([1.0, 2.0])), oism.ShapeError, "gamma.amplitude"),
         (dict(gamma=oism.TanhState(1.0, index=9)), oism.InvalidValueError, "gamma.index"),

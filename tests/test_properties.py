@@ -443,7 +443,7 @@ def test_closed_loop(
     ctrl = loop_world["ctrls"][which]
     T = steps * ctrl.dt
     gamma = _gamma(gamma_kind, a, w)
-    tr = good(oism.simulate, ctrl, x0, gamma, T=T, full_state=full_state, record_every=record_every, settle_time=settle)
+    tr = good(oism.simulate, ctrl, x0, gamma, T=T, full_state=full_state, record_every=record_every, error_window_start=settle)
     arrays = [tr.t, tr.x, tr.x_hat, tr.y, tr.u, tr.u0, tr.u1, tr.s, tr.u0_true, tr.gamma]
     _finite(arrays, "trajectory")
     assert all(len(x) == len(tr) for x in arrays) and not tr.diverged
@@ -467,7 +467,7 @@ def test_closed_loop(
     assert "Junk(" in str(e) and isinstance(e.__cause__, Junk)
     bad(oism.ShapeError, "gamma(t, x)", oism.simulate, ctrl, x0, lambda t, x: np.ones(3), T=T)
     # The controller is not left broken by the failures: the same run gives the same numbers.
-    again = good(oism.simulate, ctrl, x0, gamma, T=T, full_state=full_state, record_every=record_every, settle_time=settle)
+    again = good(oism.simulate, ctrl, x0, gamma, T=T, full_state=full_state, record_every=record_every, error_window_start=settle)
     np.testing.assert_array_equal(again.x, tr.x)
 
 
