@@ -32,7 +32,10 @@ def run() -> Dict[str, Any]:
     ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0)
     traj = oism.simulate(ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0), T=1.0)
     full = oism.simulate(ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0), T=1.0, full_state=True)
-    return dict(ex=ex, des=des, ctrl=ctrl, traj=traj, full=full)
+    # The paper's realisation: constant gains, no designed t_c (the 0.05 T stand-in).
+    paper_ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains="paper")
+    paper_traj = oism.simulate(paper_ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0), T=1.0)
+    return dict(ex=ex, des=des, ctrl=ctrl, traj=traj, full=full, paper_ctrl=paper_ctrl, paper_traj=paper_traj)
 
 
 def all_figures(r: Dict[str, Any]) -> List[Tuple[str, Any]]:
@@ -48,6 +51,8 @@ def all_figures(r: Dict[str, Any]) -> List[Tuple[str, Any]]:
         ("fig_s (ctrl)", plots.fig_s(traj, pyplot=False, ctrl=ctrl)),
         ("fig_states (full-state run)", plots.fig_states(full, 1, system=ex.system, pyplot=False)),
         ("traj.plot()", traj.plot(ex.system)),
+        ("fig_s (paper preset)", plots.fig_s(r["paper_traj"], pyplot=False, ctrl=r["paper_ctrl"])),
+        ("fig_states (paper preset)", plots.fig_states(r["paper_traj"], 2, system=ex.system, pyplot=False)),
         ("des.plot()", des.plot()),
     ]
     figs += [(f"fig_states({a})", plots.fig_states(traj, a, system=ex.system, pyplot=False)) for a in range(3)]
@@ -188,7 +193,7 @@ def test_s_figure_explains_the_start(run: Dict[str, Any]) -> None:
     assert early == pytest.approx(beta_dt[0], rel=0.05)
     assert early > 3 * np.median(s[t > 2 * t_c])
     texts = [c.get_text() for c in ax.texts]
-    assert any("β(0)·dt" in x and "converges" in x for x in texts), texts
+    assert any("β(0)·dt" in x and "converged" in x for x in texts), texts
 
 
 def test_glossary_covers_every_reported_key(tmp_path: Path) -> None:
@@ -227,3 +232,11 @@ def test_no_hint_names_a_pypi_package_that_does_not_exist() -> None:
     files = list((ROOT / "python" / "oism").glob("*.py")) + list((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
     bad = [str(f.relative_to(ROOT)) for f in files if "oism[" in f.read_text(encoding="utf-8")]
     assert bad == []
+
+
+def test_s_caption_follows_the_run(run: Dict[str, Any]) -> None:
+    """The caption says β starts high only when it does (auto gains), not for constant gains."""
+    auto = plots.s_caption(run["traj"], run["ctrl"])
+    paper = plots.s_caption(run["paper_traj"], run["paper_ctrl"])
+    assert "β(0)·dt" in auto and "starts high" in auto
+    assert "starts high" not in paper and "may cross β(t)·dt" in paper

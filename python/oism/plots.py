@@ -151,11 +151,17 @@ def _positive(v: np.ndarray) -> np.ndarray:
     return np.where(v > 0, v, np.nan)
 
 
+def _t_c_designed(traj: Any) -> bool:
+    return _summary(traj).get("t_c_designed") is not False
+
+
 def _mark_t_c(ax: Any, traj: Any) -> Any:
     tc = _t_c(traj)
     if tc is None:
         return None
-    return ax.axvline(tc, color="0.4", ls=":", lw=0.9, label=r"$t_c$ (designed convergence of $\hat x$)")
+    label = (r"$t_c$ (designed convergence of $\hat x$)" if _t_c_designed(traj)
+             else r"$t_c$ = 0.05 T (no designed convergence time)")
+    return ax.axvline(tc, color="0.4", ls=":", lw=0.9, label=label)
 
 
 def _state_panels(fig: Any, rows: int) -> Tuple[List[Any], List[Any]]:
@@ -344,8 +350,9 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
     ``beta_dt`` (default: ``max β·dt`` of ``traj.summary()``). Within one sample s also drifts
     by the matched disturbance, so |s| stays within about (β(t) + |γ(t)|)·dt and crosses
     β(t)·dt where |γ| is large (on the demo: by up to 76 %, where γ = sin t ≈ ±1). At t ≈ 0,
-    |s| ≈ β(0)·dt: β is large while the observer error is (t ≲ t_c); the figure says so when
-    it happens."""
+    |s| ≈ β(0)·dt: β(t) starts high to cover the estimation error before x̂ has converged (on
+    the demo β = 9.8 until the first window estimates, 1.3 from t = 0.02 s on; t_c = 0.025 s);
+    the figure says so when it happens."""
     t, s, g = _arrays(traj, "t", "s", "gamma")
     s = np.abs(_as2d(s))
     g = np.abs(_as2d(g)).max(axis=1)
@@ -368,20 +375,21 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
         handles.append(ax.semilogy(t, beta_t, color="k", ls="--", lw=1.0, label=r"$\beta(t)\,dt$")[0])
         if np.any(g > 0):
             handles.append(ax.semilogy(t, beta_t + g * float(ctrl.dt), color="0.5", ls=":", lw=1.0,
-                                       label=r"$(\beta(t) + |\gamma(t)|)\,dt$: drift of one sample")[0])
+                                       label=r"$(\beta(t) + |\gamma(t)|)\,dt$ (+ the drift of $GCA(x - \hat x)$)")[0])
     elif beta_dt and np.isfinite(beta_dt) and beta_dt > 0:
         handles.append(ax.axhline(beta_dt, color="k", ls=":", lw=1.0, label=r"max $\beta\,dt$"))
     tc = _t_c(traj)
     if tc is not None and t.size > 2:
         handles.append(ax.axvspan(0.0, min(tc, float(t[-1])), color="0.85", alpha=0.6, lw=0,
-                                  label=r"$t < t_c$: $\hat x$ converging"))
+                                  label=r"$t < t_c$: $\hat x$ converging" if _t_c_designed(traj)
+                                  else r"$t < t_c$ = 0.05 T"))
     # The first samples: |s| ≈ β(0) dt, far above the later level when β is raised at the start.
     if beta_t is not None and tc is not None and np.any(t > 2 * tc):
         early, later = float(np.max(beta_t[t <= tc])), float(np.median(beta_t[t > 2 * tc]))
         if early > 2 * later:
             k0 = int(np.nanargmax(np.where(t <= tc, s.max(axis=1), np.nan)))
-            ax.annotate(f"t ≈ 0: |s| ≈ β(0)·dt = {early:.1e}, β raised ×{early / later:.1f}\n"
-                        f"while $\\hat x$ converges (t < $t_c$ = {tc:.3g} s)",
+            ax.annotate(f"t ≈ 0: |s| ≈ β(0)·dt = {early:.1e}: β(0) is {early / later:.1f}× its later level,\n"
+                        f"covering the estimation error before $\\hat x$ has converged ($t_c$ = {tc:.3g} s)",
                         xy=(float(t[k0]), float(s[k0].max())), xytext=(0.12, 0.97),
                         textcoords="axes fraction", va="top", fontsize="small",
                         arrowprops=dict(arrowstyle="->", lw=0.8))
@@ -514,10 +522,16 @@ def plot_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
     return fig_design(des, pyplot=pyplot)
 
 
-#: Caption of the |s| figure (why |s| can exceed β·dt, measured on the demo; see :func:`fig_s`).
-S_CAPTION = ("|s(t)| on a log scale: s(0) = 0 (no reaching phase) and |s| = O(β dt). At t ≈ 0 |s| ≈ β(0)·dt, "
-             "higher than later because β is raised while the estimate converges (t < t_c); "
-             "elsewhere |s| may cross β(t)·dt by the drift |γ|·dt of one sample")
+def s_caption(traj: Any, ctrl: Any = None) -> str:
+    """The caption of :func:`fig_s`: why |s| can exceed β·dt, from the run's own β(t)."""
+    text = "|s(t)| on a log scale: s(0) = 0 (no reaching phase) and |s| = O(β dt)"
+    t = np.asarray(traj.t, dtype=float)
+    b = _profile_at(dict(getattr(ctrl, "gains", None) or {}).get("beta"), t) if ctrl is not None else None
+    tc = _t_c(traj)
+    if b is not None and tc is not None and np.any(t > 2 * tc) and b[t <= tc].max() > 2 * np.median(b[t > 2 * tc]):
+        text += (". At t ≈ 0 |s| ≈ β(0)·dt, higher than later because β(t) starts high to cover the "
+                 "estimation error before the estimate has converged")
+    return text + ("; within one sample s also drifts by (|γ| + |GCA(x − x̂)|)·dt, so |s| may cross β(t)·dt")
 
 
 def paper_figures(
@@ -547,7 +561,7 @@ def paper_figures(
     if "u0" in which:
         out.append(("fig5_u0", "u0(x) with the full state against u0(x̂) from outputs (paper Fig. 5)", fig_u0(traj, full_state, pyplot=False)))
     if "s" in which:
-        out.append(("s_log", S_CAPTION, fig_s(traj, pyplot=False, ctrl=ctrl)))
+        out.append(("s_log", s_caption(traj, ctrl), fig_s(traj, pyplot=False, ctrl=ctrl)))
     if "design" in which and design is not None:
         out.append(("design", "Min-max design: λ* (active/inactive plants), h(λ*) against V*, certified bracket and gap per iteration", fig_design(design, pyplot=False)))
     return out
