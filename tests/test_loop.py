@@ -182,7 +182,7 @@ def test_controller_needs_a_design() -> None:
 
 
 def test_starts_on_the_surface_and_slides(ctrl: oism.Controller, x0_off: np.ndarray) -> None:
-    tr = oism.simulate(ctrl, x0_off, T=0.5)
+    tr = oism.simulate(ctrl, x0_off, gamma=oism.Sine(1.0, 1.0), T=0.5)
     s = tr.summary()
     assert tr.s[0, 0] == 0.0  # s(0) = 0 exactly: no reaching phase
     assert np.abs(tr.s).max() == s["max_abs_s"]
@@ -294,9 +294,27 @@ def test_simulate_refuses_bad_input(ctrl: oism.Controller, ex: oism.examples.Exa
     assert info.value.name == name
 
 
-def test_gamma_must_be_a_signal_or_callable(ctrl: oism.Controller, ex: oism.examples.Example) -> None:
-    with pytest.raises(TypeError, match="gamma must be"):
-        oism.simulate(ctrl, ex.x0, 3.0)  # type: ignore[arg-type]
+def test_gamma_must_be_a_signal_callable_number_or_none(ctrl: oism.Controller, ex: oism.examples.Example) -> None:
+    for bad in ("sin", True, {"a": 1}):
+        with pytest.raises(TypeError, match="gamma must be"):
+            oism.simulate(ctrl, ex.x0, bad, T=0.01)  # type: ignore[arg-type]
+    with pytest.raises(oism.ShapeError):
+        oism.simulate(ctrl, ex.x0, [1.0, 2.0], T=0.01)  # m = 1
+    with pytest.raises(oism.InvalidValueError):
+        oism.simulate(ctrl, ex.x0, float("nan"), T=0.01)
+
+
+def test_gamma_none_is_no_uncertainty_and_numbers_are_constants(
+    ctrl: oism.Controller, ex: oism.examples.Example
+) -> None:
+    # γ = None means no uncertainty, as a config without [gamma]; numbers and arrays are constants.
+    assert np.all(oism.simulate(ctrl, ex.x0, T=0.05).gamma == 0.0)
+    assert np.all(oism.simulate(ctrl, ex.x0, None, T=0.05).gamma == 0.0)
+    for g in (0.3, [0.3], np.array([0.3]), np.float64(0.3), 3 * 0.1):
+        tr = oism.simulate(ctrl, ex.x0, g, T=0.05)
+        np.testing.assert_array_equal(tr.gamma, np.full_like(tr.gamma, float(np.asarray(g).item())))
+        ref = oism.simulate(ctrl, ex.x0, oism.Constant(float(np.asarray(g).item())), T=0.05)
+        np.testing.assert_array_equal(tr.x, ref.x)
 
 
 # --- γ ----------------------------------------------------------------------------------------

@@ -241,7 +241,16 @@ class TanhState:
     def __reduce__(self) -> tuple[Any, ...]: ...
 
 _Gamma = Union[
-    None, Constant, Sine, Sines, RandomBounded, TanhState, Callable[[float, _F64], npt.ArrayLike]
+    None,
+    float,
+    Sequence[float],
+    npt.NDArray[np.floating[Any]],
+    Constant,
+    Sine,
+    Sines,
+    RandomBounded,
+    TanhState,
+    Callable[[float, _F64], npt.ArrayLike],
 ]
 
 @final

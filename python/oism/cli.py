@@ -3,7 +3,8 @@
 Subcommands are registered in :data:`COMMANDS` as ``name -> (help, add_arguments, run)``, so a
 new one is one entry and one module. Exit codes: 0 success, 1 an :class:`oism.OismError` (the
 design or the loop failed; one line on stderr), 2 a usage error (argparse) or a bad
-configuration (:class:`oism.ConfigError`, one line naming the key), 3 a run that finished but
+configuration (:class:`oism.ConfigError`, one line naming the key, also an output directory
+that cannot be written, checked before any work), 3 a run that finished but
 failed one of its checks against the design's promise (one WARNING line per check on stderr,
 and at the top of report.md).
 """

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, TextIO
@@ -275,6 +276,27 @@ def _finish(command: str, data: Mapping[str, Any], t0: float, out: TextIO) -> in
     return 0
 
 
+def checked_out_dir(path: Optional[Path], key: str = "--out") -> Optional[Path]:
+    """``path`` made a writable directory before any work, or a :class:`ConfigError` naming ``key``.
+
+    Creates the directory (and its parents) and writes and removes a probe file, so a path that is
+    a file, sits under a read-only or virtual file system (``/proc``) or is not writable fails in
+    one line at once, not with a traceback after the design and the simulations.
+    """
+    if path is None:
+        return None
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(key=key, problem=f"{path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".oism-probe-"):
+            pass
+    except OSError as e:
+        raise ConfigError(key=key, problem=f"cannot write to {path}: {e.strerror or e}") from None
+    return path
+
+
 def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     """``oism demo``: the example of spec §6 end to end. Returns the exit code."""
     from . import config as _config
@@ -289,11 +311,12 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     cfg.T_sim = getattr(args, "T_sim", None)
     cfg.record_every = getattr(args, "record_every", None)
     design_only = getattr(args, "design_only", False)
+    out_dir = None if design_only else checked_out_dir(getattr(args, "out", Path(DEFAULT_OUT)))
     if design_only:
         des = _oism.minmax_lq(ex.system, ex.x0, ex.T, args.tol, grid=args.grid, max_iterations=args.max_iterations)
         print(design_report(ex, des), file=out)
         return 0
-    data = execute(cfg, getattr(args, "out", Path(DEFAULT_OUT)), out=out)
+    data = execute(cfg, out_dir, out=out)
     return _finish("demo", data, t0, out)
 
 
@@ -305,5 +328,6 @@ def run_config(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     t0 = time.perf_counter()
     cfg = _config.load(args.config)
     out_dir = args.out if args.out is not None else (cfg.out_dir or Path(f"oism-{Path(args.config).stem}"))
+    out_dir = checked_out_dir(out_dir, key="output.dir" if args.out is None and cfg.out_dir is not None else "--out")
     data = execute(cfg, out_dir, out=out, source=str(args.config))
     return _finish("run", data, t0, out)

@@ -31,7 +31,7 @@ def accuracy_vs_dt(
     q: float = 1.0,
     mu: float = 1.5,
     gains: Union[str, dict[str, Any]] = "auto",
-    gamma: Any = None,
+    gamma: Any = _oism.Sine(1.0, 1.0),
     T: Optional[float] = None,
     settle_time: float = 2.5,
     record_every: int = 1000,
@@ -45,7 +45,7 @@ def accuracy_vs_dt(
 
     Defaults (``docs/observer.md``, table 1): the spec §6 example and its min-max design, the true
     x(0) is the design's ± ``offset`` per component (+ on even indices, − on odd), γ = sin t
-    (``gamma=None``), q = 1, μ = 1.5, window t ∈ [2.5, 5].
+    (the paper's; ``gamma=None`` runs without uncertainty), q = 1, μ = 1.5, window t ∈ [2.5, 5].
 
     Returns one dict per dt, in the order given: ``dt``, ``tau`` (the filter time constant
     used), ``settled_error`` and ``ratio`` = the previous row's settled_error divided by this

@@ -469,8 +469,8 @@ pub fn seed_arg(obj: &Bound<'_, PyAny>, name: &str) -> Result<u64> {
     })
 }
 
-/// A Python γ argument as a Rust `Gamma`. `None` is the default `Sine(1.0, 1.0)` (γ = sin t);
-/// a callable `gamma(t, x)` (x: the stacked true state as a float64 array of n̄) becomes
+/// A Python γ argument as a Rust `Gamma`. `None` means no uncertainty (γ = 0, as a config
+/// without `[gamma]`); a number or a length-m sequence is a constant γ (`Constant`); a callable `gamma(t, x)` (x: the stacked true state as a float64 array of n̄) becomes
 /// `Gamma::Function`, which re-attaches to the interpreter for each sample: its exception
 /// becomes `InvalidValueError(name="gamma")` with the exception's repr and t in the message (the
 /// original is kept in the returned slot), a value of the wrong length a `ShapeError` (checked
@@ -478,8 +478,19 @@ pub fn seed_arg(obj: &Bound<'_, PyAny>, name: &str) -> Result<u64> {
 pub fn gamma_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Gamma, ErrorSlot)> {
     let slot: ErrorSlot = new_slot();
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok((Gamma::sine(1.0, 1.0, 0.0), slot));
+        return Ok((Gamma::Constant(Amplitude::Scalar(0.0)), slot));
     };
+    // Numbers and arrays are constants; a bool is a type error, not the number 0 or 1.
+    let numeric = !obj.is_instance_of::<pyo3::types::PyBool>()
+        && (obj.is_instance_of::<pyo3::types::PyFloat>()
+            || obj.is_instance_of::<pyo3::types::PyInt>()
+            || obj.hasattr("__array__").unwrap_or(false)
+            || obj.is_instance_of::<pyo3::types::PyList>()
+            || obj.is_instance_of::<pyo3::types::PyTuple>()
+            || obj.hasattr("__float__").unwrap_or(false));
+    if numeric && !obj.is_callable() {
+        return Ok((Gamma::Constant(amplitude(obj, "gamma").py_err()?), slot));
+    }
     if let Ok(c) = obj.cast::<PyConstant>() {
         return Ok((Gamma::Constant(c.get().amplitude.clone()), slot));
     }
@@ -549,6 +560,6 @@ pub fn gamma_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Gamma, ErrorSlot)>
         .map(|s| s.to_string())
         .unwrap_or_default();
     Err(PyTypeError::new_err(format!(
-        "gamma must be an oism γ signal (Constant, Sine, Sines, RandomBounded, TanhState), a callable gamma(t, x) -> array of m floats, or None (sin t); got {ty}"
+        "gamma must be an oism γ signal (Constant, Sine, Sines, RandomBounded, TanhState), a callable gamma(t, x) -> array of m floats, a number or a length-m sequence (a constant), or None (no uncertainty); got {ty}"
     )))
 }

@@ -453,7 +453,7 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// Runs the closed loop from the plant's true initial state `x0` (n̄; the controller never sees
 /// it: its observer starts at `ctrl.x_tilde0`; None = the design's nominal x0).
 ///
-/// `gamma`: None (γ = sin t, i.e. `Sine(1.0, 1.0)`), an `oism` signal (`Constant`, `Sine`,
+/// `gamma`: None (no uncertainty, γ = 0), a number or a length-m sequence (a constant γ), an `oism` signal (`Constant`, `Sine`,
 /// `Sines`, `RandomBounded`, `TanhState`), or any callable `gamma(t, x) -> array (m,)` (x the
 /// stacked true state) — called once per sample with the GIL re-taken, so slower than the
 /// built-in signals (measured on spec §6: ≈ 3 µs per sample against ≈ 0.6–0.8 µs for the whole
