@@ -112,6 +112,19 @@ def test_every_figure_has_labels_titles_and_clear_legends(run: Dict[str, Any]) -
         check_figure(name, fig)
 
 
+def test_sweep_histograms_are_labelled(run: Dict[str, Any]) -> None:
+    import matplotlib.pyplot as plt
+
+    res = oism.sweep(run["ctrl"], n=6, seed=3, x0=oism.Ball(1.0), gamma=oism.RandomSines(1.0), T=0.2,
+                     progress=False)
+    fig = res.plot()
+    try:
+        for ax in fig.axes:
+            assert ax.get_xlabel() and ax.get_ylabel() and (ax.get_title() or fig._suptitle is not None)
+    finally:
+        plt.close(fig)
+
+
 def test_paper_figure_numbers_in_titles(run: Dict[str, Any]) -> None:
     r = run
     figs = {stem: fig for stem, _, fig in plots.paper_figures(r["traj"], r["full"], r["des"], system=r["ex"].system)}
