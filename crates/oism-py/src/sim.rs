@@ -472,8 +472,8 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// `record_every`: keep every k-th sample (and the last); summary numbers use every sample.
 /// `error_window_start` (default T/2) starts the window of `settled_error`; `settle_tol`
 /// (default 5 % of max |x|) defines `estimate_settling_time`. `settle_time` is the deprecated
-/// name of `error_window_start` (a `DeprecationWarning`; both at once is an `InvalidValueError`). A diverging loop raises `DivergenceError` with the
-/// partial trajectory as `err.trajectory`. Refused before the loop starts (`InvalidValueError`):
+/// name of `error_window_start` (a `DeprecationWarning`; both at once is an `InvalidValueError`).
+/// A diverging loop raises `DivergenceError` with the partial trajectory as `err.trajectory`. Refused before the loop starts (`InvalidValueError`):
 /// `T < dt`, more than 1e9 samples, or a recording of more than 2^29 floats (raise
 /// `record_every`); see docs/errors.md.
 #[pyfunction]
