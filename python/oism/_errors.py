@@ -22,7 +22,23 @@ __all__ = [
 
 
 class OismError(Exception):
-    """Base class of every error raised by oism."""
+    """Base class of every error raised by oism.
+
+    Parameters
+    ----------
+    message : str
+        The one-line explanation (``str(error)``, also ``.message``).
+    **attributes
+        Set as attributes of the error (the subclasses name theirs).
+
+    Examples
+    --------
+    >>> try:
+    ...     oism.Sine(float("nan"))
+    ... except oism.OismError as e:
+    ...     print(type(e).__name__, e.name)
+    InvalidValueError amplitude
+    """
 
     def __init__(self, message: str = "", **attributes: Any) -> None:
         super().__init__(message)
@@ -31,6 +47,7 @@ class OismError(Exception):
 
     @property
     def message(self) -> str:
+        """The message the error was raised with."""
         return str(self.args[0]) if self.args else ""
 
     def __reduce__(self) -> tuple[Any, ...]:
@@ -38,7 +55,27 @@ class OismError(Exception):
 
 
 class ShapeError(OismError, ValueError):
-    """An argument has the wrong dimensions; ``.name`` names it."""
+    """An argument has the wrong dimensions; ``.name`` names it.
+
+    Also a :class:`ValueError`.
+
+    Parameters
+    ----------
+    message : str
+    name : str, optional
+        The argument (``"x0"``, ``"plants[1].B"``, ...).
+    expected, got : str, optional
+        The shapes, as text (``"(9,)"``).
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> try:
+    ...     oism.minmax_lq(ex.system, [1.0, 2.0], 5.0)
+    ... except oism.ShapeError as e:
+    ...     print(e.name, isinstance(e, ValueError))
+    x0 True
+    """
 
     name: Optional[str]
     expected: Optional[str]
@@ -56,7 +93,25 @@ class ShapeError(OismError, ValueError):
 
 
 class InvalidValueError(OismError, ValueError):
-    """An argument has a bad value (NaN, not positive definite, ...); ``.name`` names it."""
+    """An argument has a bad value (NaN, not positive definite, ...); ``.name`` names it.
+
+    Also a :class:`ValueError`; ``oism.OismValueError`` is the same class.
+
+    Parameters
+    ----------
+    message : str
+    name : str, optional
+        The argument (``"dt"``, ``"gains.tau"``, ...).
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> try:
+    ...     oism.minmax_lq(ex.system, ex.x0, T=-1.0)
+    ... except oism.InvalidValueError as e:
+    ...     print(e.name)
+    T
+    """
 
     name: Optional[str]
 
@@ -69,7 +124,25 @@ OismValueError = InvalidValueError
 
 
 class AssumptionError(OismError):
-    """An assumption of the method fails; ``.assumption`` is ``"A1"``, ``"A4"`` or ``"A5"``."""
+    """An assumption of the method fails; ``.assumption`` is ``"A1"``, ``"A4"`` or ``"A5"``.
+
+    Parameters
+    ----------
+    message : str
+        Which plant and what fails (an A5 failure lists the invariant zeros).
+    assumption : str, optional
+        ``"A1"`` (controllable and observable), ``"A4"`` (rank CB = m) or ``"A5"`` (no
+        invariant zeros).
+
+    Examples
+    --------
+    >>> pl = oism.Plant([[1, 0], [0, 1]], [[1], [0]], [[1, 0], [0, 1]])  # x2 uncontrollable
+    >>> try:
+    ...     oism.MultiPlant([pl])
+    ... except oism.AssumptionError as e:
+    ...     print(e.assumption)
+    A1
+    """
 
     assumption: Optional[str]
 
@@ -78,16 +151,47 @@ class AssumptionError(OismError):
 
 
 class DesignError(OismError):
-    """A solver failed, or the min-max did not reach its gap target."""
+    """A solver failed, or the min-max did not reach its gap target.
+
+    Parameters
+    ----------
+    message : str
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> try:
+    ...     oism.minmax_lq(ex.system, ex.x0, 5.0, tol=1e-15, max_iterations=2)
+    ... except oism.DesignError as e:
+    ...     print("DesignError")
+    DesignError
+    """
 
 
 class DivergenceError(OismError):
     """The closed loop diverged.
 
-    Attributes: ``t`` (time), ``step`` (sample index), ``plant`` (0-based index, or None when
-    not plant-specific), ``quantity`` (``"x"``, ``"x_hat"``, ``"u"``, ``"s"``, ...), ``value``
-    (its norm, may be NaN or inf) and ``trajectory`` (what was recorded up to the failure, or
-    None).
+    Parameters
+    ----------
+    message : str
+    t : float
+        Time of the failure.
+    step : int
+        Sample index.
+    plant : int or None
+        0-based plant index, or None when not plant-specific.
+    quantity : str
+        ``"x"``, ``"x_hat"``, ``"u"``, ``"s"``, ...
+    value : float
+        Its norm (may be NaN or inf).
+    trajectory : Trajectory or None
+        What was recorded up to the failure.
+
+    Examples
+    --------
+    >>> e = oism.DivergenceError("x diverged", t=1.5, step=15000, quantity="x", value=float("inf"))
+    >>> e.t, e.quantity, e.trajectory is None
+    (1.5, 'x', True)
     """
 
     t: float
@@ -119,6 +223,26 @@ class ConfigError(OismError, ValueError):
     ``.key`` is the dotted key that is wrong (``"plants[1].A"``, ``"controller.q"``, or ``None``
     when the file itself cannot be read or parsed), ``.path`` the config file (or ``None``) and
     ``.problem`` what is wrong with it. ``str(error)`` is one line: ``"path: key: problem"``.
+    Also a :class:`ValueError`.
+
+    Parameters
+    ----------
+    message : str, optional
+        Default: ``"path: key: problem"``.
+    key : str, optional
+        The dotted key at fault.
+    path : str, optional
+        The config file.
+    problem : str, optional
+        What is wrong (default: the message).
+
+    Examples
+    --------
+    >>> try:
+    ...     oism.config.loads("title = 'x'", path="bad.toml")
+    ... except oism.ConfigError as e:
+    ...     print(e.key, "|", e)
+    plants | bad.toml: plants: required key is missing
     """
 
     key: Optional[str]

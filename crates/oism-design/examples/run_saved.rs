@@ -8,7 +8,9 @@
 //!
 //! The plant starts at the saved nominal `x0` (zero if absent); γ(t) = q·sin t with the saved
 //! bound q (1 if absent). `--write-example` designs the spec §6 example (min-max LQ, default
-//! tuning at dt = 1e-4) and saves it, so that the first form has something to load.
+//! tuning with q = 1, μ = 2, dt = 1e-4: the README's, `oism demo`'s and
+//! `oism.examples.paper()`'s) and saves it, so that the first form has something to load.
+use oism_design::examples::{PAPER_DT, PAPER_MU, PAPER_Q};
 use oism_design::simulate::{simulate_with, Gamma, SimOptions};
 use oism_design::tuning::{Bound, ControllerSpec};
 use oism_design::{load, minmax_lq, save, testing, CostWeights, SavedController};
@@ -18,12 +20,13 @@ fn write_example(path: &str) -> oism_design::Result<()> {
     let sys = testing::paper_example();
     let x0 = testing::paper_x0();
     let des = minmax_lq(&sys, &x0, testing::PAPER_HORIZON, &Default::default())?;
-    let (ctrl, gains) = ControllerSpec::new(Bound::Constant(1.0), 1.5, 1e-4).from_design(&des)?;
+    let (ctrl, gains) =
+        ControllerSpec::new(Bound::Constant(PAPER_Q), PAPER_MU, PAPER_DT).from_design(&des)?;
     let saved = SavedController::new(
         &ctrl,
         Some(CostWeights::from_system(&sys, Some(&des))),
         Some(x0.as_slice().to_vec()),
-        Some(1.0),
+        Some(PAPER_Q),
         Some(&gains),
     );
     save(path, &saved)?;

@@ -40,3 +40,15 @@ pub fn paper_x0() -> DVector<f64> {
 
 /// Horizon T of spec §6.
 pub const PAPER_T: f64 = 5.0;
+
+/// A2 bound q of the example: |γ(t)| = |sin t| ≤ 1.
+pub const PAPER_Q: f64 = 1.0;
+
+/// A3 bound μ of the example: |x_a(0)| ≤ μ for every plant. The nominal x(0) has
+/// max_a |x_a(0)| = |(−1, 0.5, 0)| ≈ 1.118; μ = 2 leaves room for the true x(0) to differ from
+/// it (the robustness sweeps draw x_a(0) in the ball of radius μ). The README, `oism demo`,
+/// `examples/paper.toml` and `oism.examples.paper()` use the same value.
+pub const PAPER_MU: f64 = 2.0;
+
+/// Sample time of the example's loop.
+pub const PAPER_DT: f64 = 1e-4;

@@ -514,6 +514,40 @@ fn with_config(mut g: Value, ctrl: &Controller) -> Value {
 /// The closed-loop controller: OISM + hierarchical observer + the min-max LQ schedule of a design,
 /// tuned for a sample time dt, a bound q ≥ |γ(t)| (A2) and μ ≥ |x_a(0)| (A3).
 ///
+/// u = u0(x̂) + u1: u0 = −(K(t) x̂ + k(t)) from the design's schedule on the observer's
+/// estimate x̂, and u1 = −β(t) s/|s| on the output integral sliding variable s = G y + σ
+/// (s(0) = 0), which cancels γ from t = 0.
+///
+/// Parameters
+/// ----------
+/// des : MinMaxDesign
+///     From :func:`oism.minmax_lq`.
+/// dt : float, default 1e-4
+///     Sample time of the loop, 0 < dt ≤ T.
+/// q : float or Constant, Sine, ... , default 1.0
+///     A2: the bound q ≥ sup |γ(t)| (a number, or a signal whose ``bound()`` is used).
+/// mu : float, default 2.0
+///     A3: the bound μ ≥ |x_a(0)| of every plant's initial state.
+/// tau : float, optional
+///     Filter time constant τ of the observer (default: from dt).
+/// gains : "auto", "paper" or dict, default "auto"
+///     How the gains are chosen (below).
+/// x_tilde0 : array_like, shape (n̄,), optional
+///     The observer's initial estimate x̃(0) (default zero).
+///
+/// Raises
+/// ------
+/// InvalidValueError
+///     If dt, q, mu, tau or a gain is out of range (``.name`` is ``"dt"``, ``"gains.tau"``, ...).
+/// ShapeError
+///     If x_tilde0 or a matrix gain has the wrong shape.
+/// DesignError
+///     If the tuning fails (no stable observer, a window that does not fit the horizon).
+/// TypeError
+///     If des is not a MinMaxDesign.
+///
+/// Notes
+/// -----
 /// ``gains``: ``"auto"`` (the finite-time observer of docs/observer.md: the estimate converges
 /// by a designed ``t_c`` ≤ 0.05 T, projected onto the a-priori bound ``b(t)``, with a β that
 /// covers it), ``"paper"`` (the paper's realisation: first-order filter, τ = √dt, constant
@@ -527,6 +561,17 @@ fn with_config(mut g: Value, ctrl: &Controller) -> Value {
 /// ``{"c0", "c1", "rate"}`` (c0 + c1·exp(−rate·t)), ``{"h", "values", "t0"}`` (a table) or a
 /// profile as reported in ``ctrl.gains``. ``x_tilde0``: the observer's initial estimate x̃(0)
 /// (default zero; it enters r0 = √N μ + |x̃(0)|).
+///
+/// Examples
+/// --------
+/// >>> ex = oism.examples.paper()
+/// >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+/// >>> ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0)
+/// >>> ctrl.N, ctrl.n, ctrl.m, ctrl.p, ctrl.dt
+/// (3, 9, 1, 6, 0.001)
+/// >>> K, k = ctrl.gain(0.0)
+/// >>> K.shape, k.shape
+/// ((1, 9), (1,))
 #[pyclass(name = "Controller", module = "oism._oism", frozen)]
 pub struct PyController {
     /// The validated loop.
@@ -790,6 +835,20 @@ impl PyController {
         mat_to_py(py, &self.ctrl.config().observer.l_gain)
     }
     /// `(K(t), k(t))` of the schedule in use, u0 = −(K x + k).
+    ///
+    /// Parameters
+    /// ----------
+    /// t : float
+    ///
+    /// Returns
+    /// -------
+    /// K : ndarray, shape (m, n̄)
+    /// k : ndarray, shape (m,)
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If t is not finite.
     fn gain<'py>(
         &self,
         py: Python<'py>,
@@ -803,10 +862,34 @@ impl PyController {
         Ok((mat_to_py(py, &k), vec_to_py(py, &row[m * n..])))
     }
     /// The JSON document (format `oism-controller` v1, plus `x_tilde0` and `mu`).
+    ///
+    /// Returns
+    /// -------
+    /// str
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If the controller cannot be serialised (a non-finite value).
     fn to_json(&self) -> PyResult<String> {
         self.json().py_err()
     }
     /// A controller from `to_json()` output (re-validated).
+    ///
+    /// Parameters
+    /// ----------
+    /// s : str
+    ///     The JSON document.
+    ///
+    /// Returns
+    /// -------
+    /// Controller
+    ///     Without ``.design`` (the schedule and the designed costs are inside).
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError, ShapeError
+    ///     If the document is not a valid controller (``.name`` names the bad field).
     #[staticmethod]
     fn from_json(s: &str) -> PyResult<Self> {
         guarded(|| Self::parse(s)).py_err()
@@ -814,6 +897,21 @@ impl PyController {
     /// Writes the JSON document to `path` (loadable by `Controller.load` and by the Rust
     /// example `cargo run -p oism-design --example run_saved -- path`). A path that cannot be
     /// written is an `InvalidValueError` named `path`.
+    ///
+    /// Parameters
+    /// ----------
+    /// path : str or os.PathLike
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If the file cannot be written (``.name == "path"``).
+    ///
+    /// Examples
+    /// --------
+    /// >>> ctrl.save("ctrl.json")  # doctest: +SKIP
+    /// >>> oism.Controller.load("ctrl.json").dt  # doctest: +SKIP
+    /// 0.001
     fn save(&self, #[pyo3(from_py_with = args::path)] path: PathBuf) -> PyResult<()> {
         self.write(&path).py_err()
     }
@@ -821,6 +919,21 @@ impl PyController {
     /// cannot be read (missing, a directory, not UTF-8) is an `InvalidValueError` named `path`
     /// (not a `FileNotFoundError`); a document that is not a valid controller raises the error
     /// of its bad field (named as in `from_json`) with the path in the message.
+    ///
+    /// Parameters
+    /// ----------
+    /// path : str or os.PathLike
+    ///
+    /// Returns
+    /// -------
+    /// Controller
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If the file cannot be read (``.name == "path"``) or a field is invalid.
+    /// ShapeError
+    ///     If a saved array has the wrong shape.
     #[staticmethod]
     fn load(#[pyo3(from_py_with = args::path)] path: PathBuf) -> PyResult<Self> {
         let shown = path.display().to_string();

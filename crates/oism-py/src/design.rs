@@ -66,8 +66,31 @@ fn gain_to_py<'py>(py: Python<'py>, k: &DMatrix<f64>, kv: &nalgebra::DVector<f64
     (mat_to_py(py, k), vec_to_py(py, kv.as_slice()))
 }
 
-/// The min-max LQ design (spec §4): λ* with the certified bracket lower_bound ≤ V* ≤ value,
+/// The min-max LQ design: λ* with the certified bracket lower_bound ≤ V* ≤ value,
 /// and the gain schedule of u0 = −(K(t) x + k(t)).
+///
+/// Made by :func:`oism.minmax_lq`, not constructed directly. V* = min_u max_a h_a(u) is the
+/// worst plant's LQ cost (paper eq. (5)); λ* on the simplex maximises the dual D(λ).
+///
+/// Attributes
+/// ----------
+/// weights : ndarray, shape (N,)
+///     λ* on the simplex.
+/// costs : ndarray, shape (N,)
+///     h_a(u_λ*), the cost of each plant under the designed u0.
+/// value : float
+///     J(λ*) = max_a h_a(u_λ*), an upper bound on V*.
+/// lower_bound, gap : float
+///     max D(λ) over the iterates (a lower bound on V*) and value − lower_bound.
+/// system : MultiPlant
+///     The system designed for; ``x0`` and ``T`` are the nominal x(0) and the horizon.
+///
+/// Examples
+/// --------
+/// >>> ex = oism.examples.paper()
+/// >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+/// >>> print(des.weights.round(3), round(des.value, 4), des.gap <= 1e-9 * des.value)
+/// [0.    0.431 0.569] 2.5815 True
 #[pyclass(name = "MinMaxDesign", module = "oism._oism", frozen)]
 pub struct PyMinMaxDesign {
     /// The Rust design.
@@ -141,8 +164,25 @@ impl PyMinMaxDesign {
         }
         Ok(list)
     }
-    /// `(K(t), k(t))`, u0 = −(K x + k): K is m×n̄, k has m entries (linear interpolation of the
+    /// `(K(t), k(t))`, u0 = −(K x + k): K is m×n̄, k has m entries (interpolation of the
     /// stored schedule; t is clamped to [0, T]).
+    ///
+    /// Parameters
+    /// ----------
+    /// t : float
+    ///     Time.
+    ///
+    /// Returns
+    /// -------
+    /// K : ndarray, shape (m, n̄)
+    /// k : ndarray, shape (m,)
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If t is not finite.
+    /// TypeError
+    ///     If t is not a real number.
     fn gain<'py>(
         &self,
         py: Python<'py>,
@@ -153,6 +193,13 @@ impl PyMinMaxDesign {
         Ok(gain_to_py(py, &k, &kv))
     }
     /// The stored schedule: `(t, K, k)` with t of shape (rows,), K (rows, m, n̄), k (rows, m).
+    ///
+    /// Returns
+    /// -------
+    /// t : ndarray, shape (rows,)
+    ///     Uniform nodes on [0, T].
+    /// K : ndarray, shape (rows, m, n̄)
+    /// k : ndarray, shape (rows, m)
     fn schedule<'py>(&self, py: Python<'py>) -> Schedule<'py> {
         let tab = &self.inner.schedule;
         let (m, n) = (self.inner.system.m(), self.inner.system.n());
@@ -172,6 +219,20 @@ impl PyMinMaxDesign {
     /// `cargo run -p oism-design --example run_saved -- path` load. (The min-max design itself —
     /// λ*, the schedule, the designed costs — is inside: the schedule drives u0 and the costs
     /// are kept for comparison.)
+    ///
+    /// Parameters
+    /// ----------
+    /// path : str or os.PathLike
+    ///     The file to write.
+    /// dt, q, mu : float
+    ///     Sample time, A2 bound (|γ(t)| ≤ q) and A3 bound (|x_a(0)| ≤ μ) of the controller.
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If dt, q or mu is out of range, or the file cannot be written (``.name == "path"``).
+    /// DesignError
+    ///     If the tuning fails.
     #[pyo3(signature = (path, dt = 1e-4, q = 1.0, mu = 2.0))]
     fn save(
         slf: &Bound<'_, Self>,
@@ -184,6 +245,10 @@ impl PyMinMaxDesign {
     }
     /// The design figure: `oism.plots.plot_design(self)` (λ* and the gain schedule; needs
     /// matplotlib).
+    ///
+    /// Returns
+    /// -------
+    /// matplotlib.figure.Figure
     fn plot<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
         slf.py()
             .import("oism.plots")?
@@ -198,8 +263,49 @@ impl PyMinMaxDesign {
     }
 }
 
-/// Min-max LQ over the simplex (spec §4). `x0` is the nominal initial state (an estimate in
-/// practice): λ* depends on it. Raises DesignError if the gap target is not reached.
+/// The min-max LQ design of the common control u0 for all the plants.
+///
+/// Finds λ* on the simplex that maximises the dual D(λ) of min_u max_a h_a(u), with
+/// h_a = ½ x_a(T)'G_a x_a(T) + ½ ∫ (x_a'Q_a x_a + u'R u) dt (paper eq. (5)), and the schedule
+/// of u0 = −(K(t) x + k(t)) from the Riccati equations of the weights λ*. The result carries a
+/// certified bracket D(λ*) ≤ V* ≤ J(λ*).
+///
+/// Parameters
+/// ----------
+/// system : MultiPlant
+///     The plants (A1, A4, A5 already checked).
+/// x0 : array_like, shape (n̄,)
+///     The nominal initial state, stacked plant by plant (an estimate in practice): λ*
+///     depends on it.
+/// T : float
+///     Horizon of the cost, > 0.
+/// tol : float, default 1e-9
+///     Relative target of the certified gap (J − D) / J.
+/// grid : int, optional
+///     Steps of the gain schedule over [0, T] (default: chosen from the data's scale).
+/// max_iterations : int, default 100
+///     Most Riccati solves.
+///
+/// Returns
+/// -------
+/// MinMaxDesign
+///     λ* (``.weights``), the costs h_a (``.costs``), V* (``.value``), ``.gap`` and the schedule.
+///
+/// Raises
+/// ------
+/// ShapeError
+///     If x0 does not have n̄ entries.
+/// InvalidValueError
+///     If x0 is not finite, T ≤ 0, tol, grid or max_iterations is out of range.
+/// DesignError
+///     If the gap target is not reached in max_iterations solves, or a solver fails.
+///
+/// Examples
+/// --------
+/// >>> ex = oism.examples.paper()
+/// >>> des = oism.minmax_lq(ex.system, ex.x0, T=5.0)
+/// >>> des.weights.round(3).tolist(), des.costs.round(4).tolist()
+/// ([0.0, 0.431, 0.569], [2.1087, 2.5815, 2.5815])
 #[pyfunction]
 #[pyo3(signature = (system, x0, T, tol = 1e-9, *, grid = None, max_iterations = 100))]
 pub fn minmax_lq(
@@ -280,7 +386,22 @@ impl PyLqSchedule {
     }
 }
 
-/// A solved finite-horizon LQ problem on a uniform grid.
+/// A solved finite-horizon LQ problem on a uniform grid: P(t), p(t) and the gain schedule.
+///
+/// Made by :func:`oism.finite_horizon_lq`.
+///
+/// Attributes
+/// ----------
+/// t : ndarray, shape (K+1,)
+///     Grid nodes; ``steps`` is K, ``T`` the horizon.
+/// residual : float
+///     Max relative residual of the Riccati and shift equations over the nodes.
+///
+/// Examples
+/// --------
+/// >>> lq = oism.finite_horizon_lq([[0.0]], [[1.0]], [[1.0]], [[1.0]], T=20.0)
+/// >>> round(float(lq.P(0.0)[0, 0]), 6)   # tanh(T) → 1, the algebraic Riccati solution
+/// 1.0
 #[pyclass(name = "LqSchedule", module = "oism._oism", frozen)]
 pub struct PyLqSchedule {
     /// The Rust schedule.
@@ -313,6 +434,19 @@ impl PyLqSchedule {
         self.inner.residual
     }
     /// P(t) (n×n), cubic Hermite between nodes, t clamped to [0, T].
+    ///
+    /// Parameters
+    /// ----------
+    /// t : float
+    ///
+    /// Returns
+    /// -------
+    /// ndarray, shape (n, n)
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If t is not finite.
     fn P<'py>(
         &self,
         py: Python<'py>,
@@ -321,7 +455,20 @@ impl PyLqSchedule {
         finite(t, "t").py_err()?;
         Ok(mat_to_py(py, &self.inner.at(t).0))
     }
-    /// p(t) (n).
+    /// p(t), the shift of the cost-to-go from a known input d.
+    ///
+    /// Parameters
+    /// ----------
+    /// t : float
+    ///
+    /// Returns
+    /// -------
+    /// ndarray, shape (n,)
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If t is not finite.
     fn p<'py>(
         &self,
         py: Python<'py>,
@@ -331,6 +478,20 @@ impl PyLqSchedule {
         Ok(vec_to_py(py, self.inner.at(t).1.as_slice()))
     }
     /// `(K(t), k(t)) = (R⁻¹B'P(t), R⁻¹B'p(t))`, u = −(K x + k).
+    ///
+    /// Parameters
+    /// ----------
+    /// t : float
+    ///
+    /// Returns
+    /// -------
+    /// K : ndarray, shape (m, n)
+    /// k : ndarray, shape (m,)
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If t is not finite.
     fn gain<'py>(
         &self,
         py: Python<'py>,
@@ -341,6 +502,21 @@ impl PyLqSchedule {
         Ok(gain_to_py(py, &k, &kv))
     }
     /// The optimal cost from x0: ½ x(T)'G x(T) + ½ ∫ x'Qx + u'Ru dt.
+    ///
+    /// Parameters
+    /// ----------
+    /// x0 : array_like, shape (n,)
+    ///
+    /// Returns
+    /// -------
+    /// float
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If x0 does not have n entries.
+    /// InvalidValueError
+    ///     If x0 is not finite.
     fn cost(&self, py: Python<'_>, x0: &Bound<'_, PyAny>) -> PyResult<f64> {
         let x0 = self.x0_arg(x0).py_err()?;
         detached(py, || {
@@ -349,6 +525,23 @@ impl PyLqSchedule {
     }
     /// The optimal motion from x0, sampled uniformly (the grid nodes and the points between
     /// them that the cost quadrature uses): `(t, X, U)` with X of shape (len, n), U (len, m).
+    ///
+    /// Parameters
+    /// ----------
+    /// x0 : array_like, shape (n,)
+    ///
+    /// Returns
+    /// -------
+    /// t : ndarray, shape (len,)
+    /// X : ndarray, shape (len, n)
+    /// U : ndarray, shape (len, m)
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If x0 does not have n entries.
+    /// InvalidValueError
+    ///     If x0 is not finite.
     fn trajectory<'py>(
         &self,
         py: Python<'py>,
@@ -383,10 +576,41 @@ impl PyLqSchedule {
     }
 }
 
-/// Finite-horizon LQ (spec §4) for any (A, B, Q, R, G, d): `G=None` is a zero terminal weight;
-/// `d` is None, a constant vector or a callable t -> vector (sampled at the grid nodes; its
-/// exception is chained as `__cause__` of the `InvalidValueError` named `d`). `grid`: None
-/// (chosen from the data's scale) or 8 to 10^7 steps.
+/// Finite-horizon LQ for any (A, B, Q, R, G, d).
+///
+/// Minimises ½ x(T)'G x(T) + ½ ∫ (x'Q x + u'R u) dt over [0, T] for x' = A x + B u + d(t):
+/// the Riccati equation for P(t) and the shift equation for p(t), u = −R⁻¹B'(P x + p).
+///
+/// Parameters
+/// ----------
+/// A, B, Q, R : array_like
+///     n×n, n×m, n×n (⪰ 0) and m×m (≻ 0).
+/// T : float
+///     Horizon, > 0.
+/// G : array_like, optional
+///     n×n terminal weight (default zero).
+/// d : None, array_like of shape (n,) or callable
+///     A known input: a constant vector or a callable t -> vector (sampled at the grid
+///     nodes; its exception is chained as ``__cause__`` of the InvalidValueError named d).
+/// grid : int, optional
+///     Steps of the grid, 8 to 10^7 (default: chosen from the data's scale).
+///
+/// Returns
+/// -------
+/// LqSchedule
+///
+/// Raises
+/// ------
+/// ShapeError
+///     If the matrices do not fit together.
+/// InvalidValueError
+///     If an entry is not finite, R is not positive definite, T ≤ 0 or grid is out of range.
+///
+/// Examples
+/// --------
+/// >>> lq = oism.finite_horizon_lq([[0.0]], [[1.0]], [[1.0]], [[1.0]], T=1.0)
+/// >>> round(lq.cost([1.0]), 6)  # ½ P(0) x0², P(0) = tanh(1)
+/// 0.380797
 #[pyfunction]
 #[pyo3(signature = (A, B, Q, R, T, G = None, d = None, grid = None))]
 pub fn finite_horizon_lq(

@@ -96,6 +96,23 @@ fn channels(m: i64, amplitudes: &[&Amplitude]) -> Result<usize> {
 }
 
 /// A constant γ = amplitude (a scalar for every channel, or one value per channel).
+///
+/// Parameters
+/// ----------
+/// amplitude : float or array_like, shape (m,)
+///     The value γ.
+///
+/// Raises
+/// ------
+/// InvalidValueError
+///     If a value is not finite or out of range (``.name`` names it).
+/// ShapeError
+///     If an amplitude is not a number or a vector.
+///
+/// Examples
+/// --------
+/// >>> oism.Constant(0.5).bound(), oism.Constant([3.0, 4.0]).bound(m=2)
+/// (0.5, 5.0)
 #[pyclass(name = "Constant", module = "oism._oism", frozen, eq)]
 #[derive(PartialEq)]
 pub struct PyConstant {
@@ -116,6 +133,23 @@ impl PyConstant {
         amplitude_to_py(py, &self.amplitude)
     }
     /// A bound on |γ| for m channels (the Euclidean norm of the amplitudes).
+    ///
+    /// Parameters
+    /// ----------
+    /// m : int, default 1
+    ///     Number of channels (a scalar amplitude is used on each).
+    ///
+    /// Returns
+    /// -------
+    /// float
+    ///     sup_t |γ(t)|, the least q that satisfies A2 for this signal.
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If an amplitude vector's length is not m.
+    /// InvalidValueError
+    ///     If m < 1.
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
@@ -134,6 +168,27 @@ impl PyConstant {
 }
 
 /// One sine γ_i = amplitude_i · sin(omega·t + phase) (omega in rad/s, phase in rad).
+///
+/// Parameters
+/// ----------
+/// amplitude : float or array_like, shape (m,)
+/// omega : float, default 1.0
+///     Frequency, rad/s.
+/// phase : float, default 0.0
+///     Phase, rad.
+///
+/// Raises
+/// ------
+/// InvalidValueError
+///     If a value is not finite or out of range (``.name`` names it).
+/// ShapeError
+///     If an amplitude is not a number or a vector.
+///
+/// Examples
+/// --------
+/// >>> g = oism.Sine(1.0, omega=2.0)
+/// >>> g, g.bound()
+/// (Sine(1.0, omega=2.0, phase=0.0), 1.0)
 #[pyclass(name = "Sine", module = "oism._oism", frozen, eq)]
 #[derive(PartialEq)]
 pub struct PySine {
@@ -179,6 +234,23 @@ impl PySine {
         self.inner.phase
     }
     /// A bound on |γ| for m channels.
+    ///
+    /// Parameters
+    /// ----------
+    /// m : int, default 1
+    ///     Number of channels (a scalar amplitude is used on each).
+    ///
+    /// Returns
+    /// -------
+    /// float
+    ///     sup_t |γ(t)|, the least q that satisfies A2 for this signal.
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If an amplitude vector's length is not m.
+    /// InvalidValueError
+    ///     If m < 1.
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.inner.amplitude]).py_err()?;
@@ -208,6 +280,24 @@ impl PySine {
 }
 
 /// A sum of sines, γ = Σ_j `terms[j]` (each an `oism.Sine`). Also exported as `SumOfSines`.
+///
+/// Parameters
+/// ----------
+/// terms : iterable of Sine
+///     At least one term.
+///
+/// Raises
+/// ------
+/// InvalidValueError
+///     If terms is empty or an item fails while iterating.
+/// TypeError
+///     If an item is not a Sine.
+///
+/// Examples
+/// --------
+/// >>> g = oism.Sines([oism.Sine(0.5), oism.Sine(0.25, omega=3.0)])
+/// >>> len(g), g.bound()
+/// (2, 0.75)
 #[pyclass(name = "Sines", module = "oism._oism", frozen, eq)]
 #[derive(PartialEq)]
 pub struct PySines {
@@ -256,6 +346,23 @@ impl PySines {
             .collect()
     }
     /// A bound on |γ| for m channels (the sum of the terms' bounds).
+    ///
+    /// Parameters
+    /// ----------
+    /// m : int, default 1
+    ///     Number of channels (a scalar amplitude is used on each).
+    ///
+    /// Returns
+    /// -------
+    /// float
+    ///     sup_t |γ(t)|, the least q that satisfies A2 for this signal.
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If an amplitude vector's length is not m.
+    /// InvalidValueError
+    ///     If m < 1.
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let amps: Vec<&Amplitude> = self.terms.iter().map(|s| &s.amplitude).collect();
@@ -291,6 +398,28 @@ impl PySines {
 /// Bounded random γ_i(t) = amplitude_i · ρ_i(t), ρ_i ∈ [−1, 1]: independent uniform values on
 /// knots every `interval` seconds (a stateless hash of (seed, knot, channel), so reproducible),
 /// piecewise constant or (`smooth`) blended by (1 − cos πw)/2.
+///
+/// Parameters
+/// ----------
+/// amplitude : float or array_like, shape (m,)
+/// seed : int, default 0
+///     Seed of the values (≥ 0).
+/// interval : float, default 0.1
+///     Seconds between knots, > 0.
+/// smooth : bool, default True
+///     Blend between knots (else piecewise constant).
+///
+/// Raises
+/// ------
+/// InvalidValueError
+///     If a value is not finite or out of range (``.name`` names it).
+/// ShapeError
+///     If an amplitude is not a number or a vector.
+///
+/// Examples
+/// --------
+/// >>> oism.RandomBounded(0.8, seed=3).bound()
+/// 0.8
 #[pyclass(name = "RandomBounded", module = "oism._oism", frozen, eq)]
 #[derive(PartialEq)]
 pub struct PyRandomBounded {
@@ -352,6 +481,23 @@ impl PyRandomBounded {
         self.smooth
     }
     /// A bound on |γ| for m channels.
+    ///
+    /// Parameters
+    /// ----------
+    /// m : int, default 1
+    ///     Number of channels (a scalar amplitude is used on each).
+    ///
+    /// Returns
+    /// -------
+    /// float
+    ///     sup_t |γ(t)|, the least q that satisfies A2 for this signal.
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If an amplitude vector's length is not m.
+    /// InvalidValueError
+    ///     If m < 1.
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
@@ -383,6 +529,26 @@ impl PyRandomBounded {
 }
 
 /// State dependent γ_i = amplitude_i · tanh(c · `x[index]`), x the stacked true state (n̄).
+///
+/// Parameters
+/// ----------
+/// amplitude : float or array_like, shape (m,)
+/// c : float, default 1.0
+///     Slope.
+/// index : int, default 0
+///     Index into the stacked true state (checked against n̄ when simulated).
+///
+/// Raises
+/// ------
+/// InvalidValueError
+///     If a value is not finite or out of range (``.name`` names it).
+/// ShapeError
+///     If an amplitude is not a number or a vector.
+///
+/// Examples
+/// --------
+/// >>> oism.TanhState(0.5, c=2.0, index=3).bound()
+/// 0.5
 #[pyclass(name = "TanhState", module = "oism._oism", frozen, eq)]
 #[derive(PartialEq)]
 pub struct PyTanhState {
@@ -430,6 +596,23 @@ impl PyTanhState {
         self.index
     }
     /// A bound on |γ| for m channels.
+    ///
+    /// Parameters
+    /// ----------
+    /// m : int, default 1
+    ///     Number of channels (a scalar amplitude is used on each).
+    ///
+    /// Returns
+    /// -------
+    /// float
+    ///     sup_t |γ(t)|, the least q that satisfies A2 for this signal.
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If an amplitude vector's length is not m.
+    /// InvalidValueError
+    ///     If m < 1.
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;

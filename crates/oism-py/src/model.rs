@@ -12,6 +12,39 @@ use pyo3::prelude::*;
 use pyo3::types::{PyList, PyType};
 
 /// One plant x' = A x + B (u + γ) + d(t), y = C x, with LQ weights Q (running) and G (terminal).
+///
+/// The plant's cost is h = ½ x(T)'G x(T) + ½ ∫ (x'Q x + u'R u) dt (paper eq. (5); R is
+/// common, see :class:`MultiPlant`). The assumptions are checked when plants are stacked.
+///
+/// Parameters
+/// ----------
+/// A : array_like, shape (n, n)
+///     State matrix.
+/// B : array_like, shape (n, m)
+///     Input matrix (the control u and the matched uncertainty γ enter through it).
+/// C : array_like, shape (p, n)
+///     Output matrix: only y is measured.
+/// Q, G : array_like, shape (n, n), optional
+///     Running and terminal weights, ⪰ 0 (default: the identity).
+/// d : None, array_like of shape (n,) or callable, optional
+///     The known input d(t): zero, a constant or a callable t -> array of shape (n,).
+///
+/// Raises
+/// ------
+/// ShapeError
+///     If the matrices do not fit together (the argument is named by ``.name``).
+/// InvalidValueError
+///     If an entry is not finite or Q, G is not symmetric positive semidefinite.
+/// TypeError
+///     If an argument is not array-like (or d not callable).
+///
+/// Examples
+/// --------
+/// >>> pl = oism.Plant([[0, 1], [-2, -3]], [[0], [1]], [[1, 0], [0, 1]], d=[0, 0.1])
+/// >>> pl.n, pl.m, pl.p
+/// (2, 1, 2)
+/// >>> pl.d_at(0.0)
+/// array([0. , 0.1])
 #[pyclass(name = "Plant", module = "oism._oism", frozen)]
 pub struct PyPlant {
     /// The checked plant.
@@ -83,6 +116,33 @@ impl PyPlant {
 
     /// A plant from any object with `.A`, `.B`, `.C` attributes (e.g. a python-control
     /// `StateSpace`). A nonzero `.D` or a discrete-time `.dt` is refused.
+    ///
+    /// Parameters
+    /// ----------
+    /// sys : object
+    ///     A continuous-time state-space system with ``.A``, ``.B``, ``.C`` (``.D`` zero).
+    /// Q, G, d : optional
+    ///     As for :class:`Plant`.
+    ///
+    /// Returns
+    /// -------
+    /// Plant
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If ``sys.D`` is nonzero (``.name == "sys.D"``), ``sys.dt`` is not 0, or reading an
+    ///     attribute raises.
+    /// ShapeError
+    ///     As for :class:`Plant`.
+    /// TypeError
+    ///     If sys has no ``.A``, ``.B`` or ``.C``.
+    ///
+    /// Examples
+    /// --------
+    /// >>> import control  # doctest: +SKIP
+    /// >>> oism.Plant.from_statespace(control.ss([[0, 1], [-2, -3]], [[0], [1]], [[1, 0], [0, 1]], 0))  # doctest: +SKIP
+    /// Plant(n=2, m=1, p=2, d=zero)
     #[classmethod]
     #[pyo3(signature = (sys, Q = None, G = None, d = None))]
     fn from_statespace(
@@ -187,6 +247,22 @@ impl PyPlant {
         self.inner.p()
     }
     /// d(t) as an array (checked: length n, finite).
+    ///
+    /// Parameters
+    /// ----------
+    /// t : float
+    ///
+    /// Returns
+    /// -------
+    /// ndarray, shape (n,)
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If t is not finite, or the callable d fails or returns a non-finite value (its
+    ///     exception chained as ``__cause__``).
+    /// ShapeError
+    ///     If the callable d returns the wrong length.
     fn d_at<'py>(
         &self,
         py: Python<'py>,
@@ -215,6 +291,35 @@ impl PyPlant {
 
 /// N plants stacked (A = blkdiag(A_a), B = [B_1; ...], C = blkdiag(C_a)) with a common m×m R,
 /// checked for A1, A4 and A5 when it is made.
+///
+/// A1: each (A_a, B_a) controllable and (A_a, C_a) observable; A4: rank CB = m; A5: no
+/// invariant zeros of (A, B, C), equivalently (Ã, C) observable with Ã = (I − B G C) A.
+/// The plants may differ in n_a and p_a; m is common.
+///
+/// Parameters
+/// ----------
+/// plants : iterable of Plant
+///     N ≥ 1 plants with the same m.
+/// R : array_like, shape (m, m) or float, optional
+///     Control weight, ≻ 0 (default: the identity).
+///
+/// Raises
+/// ------
+/// AssumptionError
+///     If A1, A4 or A5 fails (``.assumption`` is ``"A1"``, ``"A4"`` or ``"A5"``).
+/// ShapeError
+///     If the plants' m differ or R is not m×m.
+/// InvalidValueError
+///     If R is not symmetric positive definite or there are no plants.
+/// TypeError
+///     If an item is not a Plant.
+///
+/// Examples
+/// --------
+/// >>> pl = oism.Plant([[0, 1], [-2, -3]], [[0], [1]], [[1, 0], [0, 1]])
+/// >>> sys2 = oism.MultiPlant([pl, pl], R=1.0)
+/// >>> sys2.N, sys2.n, sys2.m, sys2.p, sys2.x_offsets
+/// (2, 4, 1, 4, [0, 2, 4])
 #[pyclass(name = "MultiPlant", module = "oism._oism", frozen)]
 pub struct PyMultiPlant {
     /// The checked stacked system.
@@ -366,6 +471,10 @@ impl PyMultiPlant {
         self.inner.y_offsets.clone()
     }
     /// Invariant zeros of (A, B, C) (empty, since A5 is checked at construction).
+    ///
+    /// Returns
+    /// -------
+    /// ndarray of complex
     fn invariant_zeros<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<Complex64>> {
         let z: Vec<Complex64> = self
             .inner
@@ -376,6 +485,19 @@ impl PyMultiPlant {
         PyArray1::from_vec(py, z)
     }
     /// The stacked d(t) (n̄).
+    ///
+    /// Parameters
+    /// ----------
+    /// t : float
+    ///
+    /// Returns
+    /// -------
+    /// ndarray, shape (n̄,)
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If t is not finite or a plant's d fails (as :meth:`Plant.d_at`).
     fn d<'py>(
         &self,
         py: Python<'py>,

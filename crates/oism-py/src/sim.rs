@@ -73,6 +73,32 @@ fn recorded_width(c: &PyController) -> usize {
 
 /// A recorded closed-loop run: rows are recorded samples (every `record_every`-th, and the
 /// last). The arrays are the trajectory's own (not copied on access).
+///
+/// Made by :func:`oism.simulate`. ``len(traj)`` is the number of recorded rows.
+///
+/// Attributes
+/// ----------
+/// t : ndarray, shape (rows,)
+///     Times of the recorded samples.
+/// x, x_hat : ndarray, shape (rows, n̄)
+///     True stacked state and the observer's estimate x̂.
+/// y : ndarray, shape (rows, p̄)
+///     Outputs as the controller saw them.
+/// u, u0, u1, s, u0_true, gamma : ndarray, shape (rows, m)
+///     u = u0 + u1, the min-max part u0(x̂), the sliding part u1, the sliding variable s,
+///     u0(x) at the true state and γ as applied.
+/// costs : ndarray, shape (N,) or None
+///     Achieved h_a over every sample (u0 only, as the design charges).
+///
+/// Examples
+/// --------
+/// >>> ex = oism.examples.paper()
+/// >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3)
+/// >>> traj = oism.simulate(ctrl, ex.x0, gamma=oism.Sine(1.0), T=1.0, record_every=10)
+/// >>> traj.t.shape, traj.x.shape, traj.s.shape, len(traj)
+/// ((101,), (101, 9), (101, 1), 101)
+/// >>> bool(traj.s[0, 0] == 0.0)   # s(0) = 0: no reaching phase
+/// True
 #[pyclass(name = "Trajectory", module = "oism._oism", frozen)]
 pub struct PyTrajectory {
     t: Py<PyArray1<f64>>,
@@ -274,6 +300,17 @@ impl PyTrajectory {
     /// not applicable), `value`, `threshold`, `detail`: `estimate_converged`, `sliding_kept`,
     /// `cost`, `gamma_within_q`, `x0_within_mu`, `horizon_within_design` (and `diverged`,
     /// `estimate_consistent` when they fail). See docs/observer.md.
+    ///
+    /// Returns
+    /// -------
+    /// dict
+    ///     The numbers above (floats, arrays, None) and ``checks``.
+    ///
+    /// Examples
+    /// --------
+    /// >>> s = traj.summary()  # doctest: +SKIP
+    /// >>> [c["name"] for c in s["checks"] if c["passed"] is False]  # doctest: +SKIP
+    /// []
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         py.import("copy")?
             .call_method1("deepcopy", (self.summary.bind(py),))
@@ -416,6 +453,19 @@ impl PyTrajectory {
     }
     /// An overview figure of the run: `oism.plots.plot_trajectory(self, system=system)`
     /// (needs matplotlib). `system` (a `MultiPlant`, optional) splits x by plant.
+    ///
+    /// Parameters
+    /// ----------
+    /// system : MultiPlant, optional
+    ///
+    /// Returns
+    /// -------
+    /// matplotlib.figure.Figure
+    ///
+    /// Raises
+    /// ------
+    /// ShapeError
+    ///     If system does not match the trajectory.
     #[pyo3(signature = (system = None))]
     fn plot<'py>(
         slf: &Bound<'py, Self>,
@@ -428,7 +478,21 @@ impl PyTrajectory {
             .call_method("plot_trajectory", (slf,), Some(&kw))
     }
     /// The run as a pandas DataFrame, one row per recorded sample:
-    /// `oism.frames.trajectory_frame(self, system)` (needs pandas).
+    /// `oism.frames.trajectory_frame(self, system)` (needs pandas, ``pip install '.[pandas]'``).
+    ///
+    /// Parameters
+    /// ----------
+    /// system : MultiPlant, optional
+    ///     Splits x and y by plant (columns ``x1_1``, ...).
+    ///
+    /// Returns
+    /// -------
+    /// pandas.DataFrame
+    ///
+    /// Raises
+    /// ------
+    /// ImportError
+    ///     If pandas is not installed.
     #[pyo3(signature = (system = None))]
     fn to_dataframe<'py>(
         slf: &Bound<'py, Self>,
@@ -453,6 +517,42 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// Runs the closed loop from the plant's true initial state `x0` (n̄; the controller never sees
 /// it: its observer starts at `ctrl.x_tilde0`; None = the design's nominal x0).
 ///
+/// Each plant is advanced exactly over a sample (matrix exponential, zero-order hold); the
+/// controller sees the outputs only (unless ``full_state``).
+///
+/// Parameters
+/// ----------
+/// ctrl : Controller
+/// x0 : array_like, shape (n̄,) or None
+///     The true initial state, stacked.
+/// gamma : None, signal or callable, optional
+///     The matched uncertainty γ(t) (below).
+/// T : float, optional
+///     Final time (default: the design horizon).
+/// full_state : bool, default False
+///     Feed the controller the true state (the baseline).
+/// record_every : int, default 1
+///     Keep every k-th sample (and the last).
+/// settle_time, settle_tol : float, optional
+///     Window start of ``settled_error`` and tolerance of ``settling_time``.
+/// noise : float, default 0.0
+///     Standard deviation of white noise on every output sample; ``noise_seed`` seeds it.
+///
+/// Returns
+/// -------
+/// Trajectory
+///
+/// Raises
+/// ------
+/// DivergenceError
+///     If the loop diverges (``err.trajectory`` holds what was recorded).
+/// ShapeError
+///     If x0 or γ's value has the wrong length.
+/// InvalidValueError
+///     If an argument is out of range, the run is too large, or a γ callable fails.
+///
+/// Notes
+/// -----
 /// `gamma`: None (γ = sin t, i.e. `Sine(1.0, 1.0)`), an `oism` signal (`Constant`, `Sine`,
 /// `Sines`, `RandomBounded`, `TanhState`), or any callable `gamma(t, x) -> array (m,)` (x the
 /// stacked true state) — called once per sample with the GIL re-taken, so slower than the
@@ -469,6 +569,15 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// partial trajectory as `err.trajectory`. Refused before the loop starts (`InvalidValueError`):
 /// `T < dt`, more than 1e9 samples, or a recording of more than 2^29 floats (raise
 /// `record_every`); see docs/errors.md.
+///
+/// Examples
+/// --------
+/// >>> ex = oism.examples.paper()
+/// >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3, q=1.0, mu=2.0)
+/// >>> traj = oism.simulate(ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0))
+/// >>> s = traj.summary()
+/// >>> s["steps"], s["converged_error"] < 1e-3, abs(s["worst_cost_rel_error"]) < 0.02
+/// (5000, True, True)
 #[pyfunction]
 #[pyo3(signature = (ctrl, x0, gamma = None, T = None, full_state = false, record_every = 1, *, settle_time = None, settle_tol = None, noise = 0.0, noise_seed = 0))]
 pub fn simulate(
