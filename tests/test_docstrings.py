@@ -145,7 +145,7 @@ def missing(qual: str, kind: str, obj: Any, owner: Any) -> List[str]:
                 need = (["Parameters", "Raises"] if takes else []) + ["Examples"]
             if dataclasses.is_dataclass(obj):
                 names = set()
-                for grp in re.findall(r"^([\w, ]+) :", doc, re.M):
+                for grp in re.findall(r"^(\w+(?:, \w+)*)(?: :.*)?$", doc, re.M):
                     names.update(x.strip() for x in grp.split(","))
                 need += [f"field {f.name}" for f in dataclasses.fields(obj)
                          if f.name not in names and not f.name.startswith("_")]

@@ -98,7 +98,25 @@ _OUTPUT_KEYS = ("dir", "figures", "summary", "report")
 class PlantSpec:
     """One plant of a configuration: ``x' = A x + B (u + γ) + d``, ``y = C x`` with LQ weights
     Q (running) and G (terminal) of the cost h_a (spec §4). Q and G default to the identity,
-    d to zero (``None``)."""
+    d to zero (``None``).
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        n×n, n×m and p×n (as read and shape-checked from ``[[plants]]``).
+    Q, G : ndarray, optional
+        n×n weights (None: the identity).
+    d : ndarray, optional
+        The constant known input (None: zero).
+    name : str, optional
+        A label.
+
+    Examples
+    --------
+    >>> ps = oism.config.PlantSpec(A=np.eye(2), B=np.ones((2, 1)), C=np.eye(2))
+    >>> ps.n, ps.m, ps.p
+    (2, 1, 2)
+    """
 
     A: F64
     B: F64
@@ -110,14 +128,17 @@ class PlantSpec:
 
     @property
     def n(self) -> int:
+        """State dimension n_a."""
         return int(self.A.shape[0])
 
     @property
     def m(self) -> int:
+        """Input dimension m."""
         return int(self.B.shape[1])
 
     @property
     def p(self) -> int:
+        """Output dimension p_a."""
         return int(self.C.shape[0])
 
 
@@ -128,6 +149,37 @@ class RunConfig:
     Attributes mirror the TOML keys; arrays are float64 numpy arrays. :meth:`system` builds the
     :class:`oism.MultiPlant` (which checks A1, A4 and A5), :meth:`gamma` the γ signal object of
     the simulation.
+
+    Attributes
+    ----------
+    plants : list of PlantSpec
+        ``[[plants]]``.
+    R, T, x0, tol, grid, max_iterations
+        ``[design]``: control weight (m×m), horizon, nominal x(0), gap target, schedule grid,
+        most Riccati solves.
+    q, mu, dt, tau, x_tilde0, gains
+        ``[controller]``: the A2 and A3 bounds, sample time, filter constant, x̃(0), gains.
+    gamma_spec : dict
+        ``[gamma]`` with its defaults filled in (``{"kind": "zero"}`` when absent).
+    x0_true, T_sim, record_every, full_state
+        ``[simulation]`` (None: the defaults of docs/config.md).
+    out_dir, figures, summary, report
+        ``[output]``.
+    title : str
+        ``title`` (default the file name).
+    path : Path or None
+        The file it was read from.
+
+    Examples
+    --------
+    >>> toml = "\\n".join([
+    ...     "[[plants]]", "A = [[0, 1], [-2, -3]]", "B = [[0], [1]]", "C = [[1, 0], [0, 1]]",
+    ...     "[design]", "T = 5.0", "x0 = [1, 0]",
+    ...     "[controller]", "q = 1.0", "mu = 2.0",
+    ... ])
+    >>> cfg = oism.config.loads(toml)
+    >>> cfg.N, cfg.n, cfg.m, cfg.x_offsets, cfg.gamma_spec["kind"]
+    (1, 2, 1, [0, 2], 'zero')
     """
 
     plants: List[PlantSpec]
@@ -157,18 +209,22 @@ class RunConfig:
 
     @property
     def N(self) -> int:
+        """Number of plants."""
         return len(self.plants)
 
     @property
     def n(self) -> int:
+        """n̄ = Σ n_a."""
         return sum(p.n for p in self.plants)
 
     @property
     def m(self) -> int:
+        """m, common to the plants."""
         return self.plants[0].m
 
     @property
     def x_offsets(self) -> List[int]:
+        """Offsets of the plants in the stacked state (N + 1 entries)."""
         out = [0]
         for p in self.plants:
             out.append(out[-1] + p.n)
@@ -181,6 +237,10 @@ class RunConfig:
 
     def system(self) -> Any:
         """The :class:`oism.MultiPlant` of the plants and R.
+
+        Returns
+        -------
+        MultiPlant
 
         Raises
         ------
@@ -213,7 +273,12 @@ class RunConfig:
             raise self._error(key, str(e)) from e
 
     def gamma(self) -> Any:
-        """The γ signal object (``oism.Sine``, ...) of ``[gamma]``."""
+        """The γ signal object (``oism.Sine``, ...) of ``[gamma]``.
+
+        Returns
+        -------
+        Constant, Sine, Sines, RandomBounded or TanhState
+        """
         return make_gamma(self.gamma_spec, self.m)
 
     def _error(self, key: Optional[str], problem: str) -> ConfigError:
@@ -242,6 +307,20 @@ def load(path: Union[str, Path]) -> RunConfig:
     ConfigError
         The file cannot be read, is not valid TOML, or a key is missing, of the wrong type or
         of the wrong shape (``.key`` names it).
+    TypeError
+        If path is not a str or os.PathLike.
+
+    Examples
+    --------
+    >>> toml = "\\n".join([
+    ...     "[[plants]]", "A = [[0, 1], [-2, -3]]", "B = [[0], [1]]", "C = [[1, 0], [0, 1]]",
+    ...     "[design]", "T = 5.0", "x0 = [1, 0]",
+    ...     "[controller]", "q = 1.0", "mu = 2.0",
+    ... ])
+    >>> _ = open("run.toml", "w").write(toml)
+    >>> cfg = oism.config.load("run.toml")
+    >>> cfg.title, cfg.T, cfg.q, cfg.mu
+    ('run', 5.0, 1.0, 2.0)
     """
     try:
         path = Path(path)
@@ -259,7 +338,36 @@ def load(path: Union[str, Path]) -> RunConfig:
 
 
 def loads(text: str, path: Optional[Union[str, Path]] = None) -> RunConfig:
-    """Parses a TOML run configuration from a string (see :func:`load`)."""
+    """Parses a TOML run configuration from a string (see :func:`load`).
+
+    Parameters
+    ----------
+    text : str
+        The TOML document.
+    path : str or Path, optional
+        Where it came from (for the messages and relative ``output.dir``).
+
+    Returns
+    -------
+    RunConfig
+
+    Raises
+    ------
+    ConfigError
+        If the text is not valid TOML or a key is bad (``.key`` names it).
+    TypeError
+        If text is not a str.
+
+    Examples
+    --------
+    >>> toml = "\\n".join([
+    ...     "[[plants]]", "A = [[0, 1], [-2, -3]]", "B = [[0], [1]]", "C = [[1, 0], [0, 1]]",
+    ...     "[design]", "T = 5.0", "x0 = [1, 0]",
+    ...     "[controller]", "q = 1.0", "mu = 2.0",
+    ... ])
+    >>> oism.config.loads(toml).plants[0].n
+    2
+    """
     if not isinstance(text, str):
         raise TypeError(f"text must be a str (the TOML document), got {type(text).__name__}")
     p = Path(path) if path is not None else None
@@ -467,7 +575,29 @@ def _norm_amp(a: Union[float, Sequence[float]], m: int) -> float:
 def gamma_bound(spec: Mapping[str, Any], m: int) -> float:
     """The bound ``sup_t |γ(t)|`` of a γ spec (the table of ``oism_design::simulate::Gamma``):
     ``|a|`` for a constant, a sine, a random or a tanh signal, ``Σ_j |a_j|`` for a sum of sines;
-    a scalar amplitude a on m channels has ``|a| = |a|·√m``."""
+    a scalar amplitude a on m channels has ``|a| = |a|·√m``.
+
+    Parameters
+    ----------
+    spec : mapping
+        A parsed ``[gamma]`` (``RunConfig.gamma_spec``).
+    m : int
+        Number of channels.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    KeyError
+        If spec lacks a key of its kind (specs from :func:`loads` have them all).
+
+    Examples
+    --------
+    >>> oism.config.gamma_bound({"kind": "sine", "amplitude": 0.5}, m=4)
+    1.0
+    """
     kind = spec["kind"]
     if kind == "zero":
         return 0.0
@@ -479,7 +609,31 @@ def gamma_bound(spec: Mapping[str, Any], m: int) -> float:
 
 
 def make_gamma(spec: Mapping[str, Any], m: int) -> Any:
-    """The γ object of the simulation (``oism.Sine`` and friends) for a parsed ``[gamma]``."""
+    """The γ object of the simulation (``oism.Sine`` and friends) for a parsed ``[gamma]``.
+
+    Parameters
+    ----------
+    spec : mapping
+        A parsed ``[gamma]`` with its defaults (``RunConfig.gamma_spec``).
+    m : int
+        Number of channels.
+
+    Returns
+    -------
+    Constant, Sine, Sines, RandomBounded or TanhState
+
+    Raises
+    ------
+    ValueError
+        If the kind is unknown.
+    KeyError
+        If spec lacks a key of its kind.
+
+    Examples
+    --------
+    >>> oism.config.make_gamma({"kind": "sine", "amplitude": 1.0, "omega": 2.0, "phase": 0.0}, m=1)
+    Sine(1.0, omega=2.0, phase=0.0)
+    """
     import oism
 
     kind = spec["kind"]
@@ -536,11 +690,29 @@ def _gains(ck: _Checker, raw: Any) -> Union[str, Dict[str, Any]]:
 def from_dict(data: Mapping[str, Any], path: Optional[Union[str, Path]] = None) -> RunConfig:
     """Checks a parsed TOML document (a dict) and returns the :class:`RunConfig`.
 
+    Parameters
+    ----------
+    data : mapping
+        The document, as ``tomllib.loads`` returns it.
+    path : str or Path, optional
+        Where it came from (for the messages and relative ``output.dir``).
+
+    Returns
+    -------
+    RunConfig
+
     Raises
     ------
     ConfigError
         A key is missing, unknown, of the wrong type, of the wrong shape or out of range;
         ``.key`` names it (``plants[0].A``, ``design.x0``, ``controller.q``, ...).
+
+    Examples
+    --------
+    >>> data = {"plants": [{"A": [[0, 1], [-2, -3]], "B": [[0], [1]], "C": [[1, 0], [0, 1]]}],
+    ...         "design": {"T": 5.0, "x0": [1, 0]}, "controller": {"q": 1.0, "mu": 2.0}}
+    >>> oism.config.from_dict(data).system()
+    MultiPlant(N=1, n=2, m=1, p=2, observability_index=1)
     """
     p = Path(path) if path is not None else None
     ck = _Checker(p)
@@ -667,9 +839,36 @@ def from_dict(data: Mapping[str, Any], path: Optional[Union[str, Path]] = None) 
     )
 
 
-def from_example(example: Any, *, dt: float = 1e-4, q: float = 1.0, mu: float = 2.0) -> RunConfig:
+def from_example(
+    example: Any, *, dt: Optional[float] = None, q: Optional[float] = None, mu: Optional[float] = None
+) -> RunConfig:
     """The :class:`RunConfig` of a worked example (:func:`oism.examples.paper`): its plants,
-    R, T and x(0), γ = sin t (the paper's), the bounds q and μ and the sample time dt."""
+    R, T and x(0), γ = sin t (the paper's), the bounds q and μ and the sample time dt.
+
+    Parameters
+    ----------
+    example : oism.examples.Example
+    dt, q, mu : float, optional
+        Override the example's ``dt``, ``q`` and ``mu``.
+
+    Returns
+    -------
+    RunConfig
+
+    Raises
+    ------
+    AttributeError
+        If example is not an :class:`oism.examples.Example`.
+
+    Examples
+    --------
+    >>> cfg = oism.config.from_example(oism.examples.paper())
+    >>> cfg.N, cfg.q, cfg.mu, cfg.dt
+    (3, 1.0, 2.0, 0.0001)
+    """
+    dt = float(getattr(example, "dt", 1e-4)) if dt is None else dt
+    q = float(getattr(example, "q", 1.0)) if q is None else q
+    mu = float(getattr(example, "mu", 2.0)) if mu is None else mu
     system = example.system
     plants = []
     for pl in system.plants:
