@@ -87,7 +87,23 @@ def _integer(value: Any, name: str, owner: str) -> int:
 @dataclass(frozen=True)
 class Ball:
     """Initial states drawn inside the A3 bound: each plant's ``x_a(0)`` uniform in the ball
-    ``|x_a(0)| ≤ mu``."""
+    ``|x_a(0)| ≤ mu``.
+
+    Parameters
+    ----------
+    mu : float
+        The radius, finite and > 0 (the controller's μ for runs inside A3).
+
+    Raises
+    ------
+    InvalidValueError
+        If mu is not a finite number > 0.
+
+    Examples
+    --------
+    >>> oism.Ball(2.0)
+    Ball(mu=2.0)
+    """
 
     mu: float
 
@@ -103,7 +119,27 @@ class RandomSines:
     """Matched uncertainties drawn inside the A2 bound: ``γ(t) = Σ_{j<k} a_j sin(ω_j t + φ_j)``
     with ``Σ_j |a_j| = q`` (so ``|γ(t)| ≤ q``), the split of q uniform on the simplex, each
     ``a_j`` in a uniform random direction of R^m, ``ω_j`` uniform in ``[omega_min, omega_max]``
-    (rad/s) and ``φ_j`` uniform in [0, 2π)."""
+    (rad/s) and ``φ_j`` uniform in [0, 2π).
+
+    Parameters
+    ----------
+    q : float
+        Σ_j |a_j|, finite and ≥ 0 (the controller's q for runs inside A2).
+    k : int, default 3
+        Number of sines, ≥ 1.
+    omega_min, omega_max : float, default 0.2, 5.0
+        Range of the frequencies, rad/s, 0 ≤ omega_min ≤ omega_max.
+
+    Raises
+    ------
+    InvalidValueError
+        If a value is out of range (``.name`` names it).
+
+    Examples
+    --------
+    >>> oism.RandomSines(1.0, k=2)
+    RandomSines(q=1.0, k=2, omega_min=0.2, omega_max=5.0)
+    """
 
     q: float
     k: int = 3
@@ -328,7 +364,26 @@ class _Checkpoint:
 
 @dataclass(frozen=True)
 class WorstCase:
-    """One of the worst runs for a metric: replay it with ``oism.replay(ctrl, res, run_id)``."""
+    """One of the worst runs for a metric: replay it with ``oism.replay(ctrl, res, run_id)``.
+
+    Attributes
+    ----------
+    run_id : int
+    seed : int
+        The run's own seed (from the sweep's seed and run_id).
+    value : float
+        The metric (NaN for a diverged run).
+    diverged : bool
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3, q=1.0, mu=2.0)
+    >>> res = oism.sweep(ctrl, n=8, seed=1, x0=oism.Ball(2.0), gamma=oism.RandomSines(1.0), T=0.5, progress=False)
+    >>> w = res.summary().worst["worst_cost"][0]
+    >>> 0 <= w.run_id < 8
+    True
+    """
 
     run_id: int
     seed: int
@@ -338,7 +393,32 @@ class WorstCase:
 
 @dataclass(frozen=True)
 class SweepSummary:
-    """Quantiles of the metrics and the worst runs (see :meth:`SweepResult.summary`)."""
+    """Quantiles of the metrics and the worst runs (see :meth:`SweepResult.summary`).
+
+    ``str(summary)`` is a table.
+
+    Attributes
+    ----------
+    n, seed : int
+        Runs and the sweep's seed.
+    n_diverged : int
+    diverged_run_ids : list of int
+    probabilities : tuple of float
+        The quantile levels.
+    quantiles : dict
+        ``quantiles[metric][p]``.
+    worst : dict
+        ``worst[metric]``: list of :class:`WorstCase`, the largest first.
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3, q=1.0, mu=2.0)
+    >>> res = oism.sweep(ctrl, n=8, seed=1, x0=oism.Ball(2.0), gamma=oism.RandomSines(1.0), T=0.5, progress=False)
+    >>> summ = res.summary(quantiles=(0.5, 1.0))
+    >>> summ.n, summ.n_diverged, sorted(summ.quantiles)[:3]
+    (8, 0, ['cost_0', 'cost_1', 'cost_2'])
+    """
 
     n: int
     seed: int
@@ -351,7 +431,13 @@ class SweepSummary:
     worst: dict[str, list[WorstCase]]
 
     def to_frame(self) -> Any:
-        """The quantiles as a pandas DataFrame (rows: metrics, columns: probabilities)."""
+        """The quantiles as a pandas DataFrame (rows: metrics, columns: probabilities).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Needs pandas (``pip install '.[pandas]'``).
+        """
         pd = importlib.import_module("pandas")
         return pd.DataFrame({p: {m: q[p] for m, q in self.quantiles.items()} for p in self.probabilities})
 
@@ -390,7 +476,35 @@ def _short(ids: Sequence[int], k: int = 8) -> str:
 
 @dataclass(eq=False)
 class SweepResult:
-    """The outcome of :func:`sweep`: one row of metrics per run, sorted by ``run_id``."""
+    """The outcome of :func:`sweep`: one row of metrics per run, sorted by ``run_id``.
+
+    Attributes
+    ----------
+    columns : dict of ndarray
+        run_id, seed, max_abs_s, settled_error, cost_0 .. cost_{N-1}, worst_cost, diverged.
+    n, seed : int
+        Runs and the sweep's seed.
+    x0 : Ball
+    gamma : RandomSines
+    T, settle_time : float or None
+        As passed to :func:`sweep`.
+    controller_hash : str
+        SHA-256 of the controller's JSON (replays check it).
+    backend : str
+    checkpoint : str or None
+    elapsed : float
+        Wall time of the call, s.
+    computed : int
+        Runs computed by the call (the others came from the checkpoint).
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3, q=1.0, mu=2.0)
+    >>> res = oism.sweep(ctrl, n=8, seed=1, x0=oism.Ball(2.0), gamma=oism.RandomSines(1.0), T=0.5, progress=False)
+    >>> len(res), res.N, bool(res.columns["diverged"].any())
+    (8, 3, False)
+    """
 
     #: The columns: run_id (int64), seed (uint64), max_abs_s, settled_error, cost_0 ..
     #: cost_{N-1}, worst_cost (float64), diverged (bool).
@@ -430,7 +544,12 @@ class SweepResult:
         return int(self.columns["run_id"].size)
 
     def spec(self) -> dict[str, Any]:
-        """The keyword arguments of ``oism._oism.sweep_runs`` / ``replay_run`` for this sweep."""
+        """The keyword arguments of ``oism._oism.sweep_runs`` / ``replay_run`` for this sweep.
+
+        Returns
+        -------
+        dict
+        """
         return _spec_kwargs(self.seed, self.x0, self.gamma, self.T, self.settle_time)
 
     def summary(
@@ -438,7 +557,24 @@ class SweepResult:
     ) -> SweepSummary:
         """Quantiles of max_abs_s, settled_error, worst_cost and each cost_i (over their finite
         values), the ``worst`` largest runs of max_abs_s, settled_error and worst_cost, and the diverged runs (by
-        run_id and seed, to replay)."""
+        run_id and seed, to replay).
+
+        Parameters
+        ----------
+        quantiles : sequence of float, default (0, 0.5, 0.9, 0.99, 1)
+            Levels in [0, 1].
+        worst : int, default 5
+            How many of the worst runs per metric.
+
+        Returns
+        -------
+        SweepSummary
+
+        Raises
+        ------
+        InvalidValueError
+            If a level is outside [0, 1] or worst < 0.
+        """
         probs = tuple(float(p) for p in quantiles)
         if any(not (0.0 <= p <= 1.0) for p in probs):
             raise InvalidValueError(f"quantiles must lie in [0, 1], got {probs}", name="quantiles")
@@ -478,7 +614,25 @@ class SweepResult:
 
     def plot(self, bins: int = 50, log: bool = False, fig: Any = None) -> Any:
         """Histograms of the settled estimation error and of the worst-case cost (matplotlib),
-        with the median and the 99 % quantile marked. Returns the Figure."""
+        with the median and the 99 % quantile marked. Returns the Figure.
+
+        Parameters
+        ----------
+        bins : int, default 50
+        log : bool, default False
+            Logarithmic x axes (when every value is > 0).
+        fig : matplotlib.figure.Figure, optional
+            Draw into it (default: a new one).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+
+        Raises
+        ------
+        ValueError
+            If bins < 1 (from matplotlib).
+        """
         import matplotlib.pyplot as plt
 
         if fig is None:
@@ -510,7 +664,24 @@ class SweepResult:
         return fig
 
     def replay(self, ctrl: _oism.Controller, run_id: int, *, record_every: int = 1) -> _oism.Trajectory:
-        """Same as :func:`replay`."""
+        """Same as :func:`replay`: ``oism.replay(ctrl, self, run_id)``.
+
+        Parameters
+        ----------
+        ctrl : Controller
+            The controller of the sweep.
+        run_id : int
+        record_every : int, default 1
+
+        Returns
+        -------
+        Trajectory
+
+        Raises
+        ------
+        InvalidValueError
+            As :func:`replay`.
+        """
         return replay(ctrl, self, run_id, record_every=record_every)
 
     def __repr__(self) -> str:
@@ -627,6 +798,47 @@ def sweep(
     current one). ``checkpoint``: a directory to store finished chunks in and resume from (see
     the module's doc). ``progress``: a tqdm bar if tqdm is installed and there is more than one
     chunk. ``chunk_size``: runs per Rust call / Dask task (default: at most 256).
+
+    Parameters
+    ----------
+    ctrl : Controller
+    n : int
+        Number of runs, ≥ 1.
+    seed : int, default 0
+        In [0, 2**64).
+    x0 : Ball
+        The distribution of x(0).
+    gamma : RandomSines
+        The distribution of γ.
+    T, settle_time : float, optional
+    backend : {"local", "dask"}, default "local"
+    client : dask.distributed.Client, optional
+        With ``backend="dask"`` (``pip install '.[dask]'``).
+    checkpoint : str or os.PathLike, optional
+        Directory of finished chunks (needs pyarrow, ``pip install '.[pandas]'``).
+    progress : bool, default True
+        A tqdm bar (``pip install '.[progress]'``).
+    chunk_size : int, optional
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    InvalidValueError
+        If an argument is out of range or of the wrong kind (``.name`` names it), or the
+        checkpoint belongs to another sweep.
+    ImportError
+        If the backend or the checkpoint needs a package that is not installed.
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3, q=1.0, mu=2.0)
+    >>> res = oism.sweep(ctrl, n=8, seed=1, x0=oism.Ball(2.0), gamma=oism.RandomSines(1.0), T=0.5, progress=False)
+    >>> res
+    SweepResult(n=8, seed=1, x0=Ball(mu=2.0), gamma=RandomSines(q=1.0, k=3, omega_min=0.2, omega_max=5.0), T=0.5, N=3, diverged=0, backend='local')
     """
     n = _integer(n, "n", "sweep")
     if n < 1:
@@ -737,7 +949,36 @@ def replay(
 ) -> _oism.Trajectory:
     """The full trajectory (an ``oism.Trajectory``) of run ``run_id`` of the sweep ``res``,
     recorded every ``record_every`` samples: the same scenario and the same numbers as the
-    sweep's row. ``ctrl`` must be the controller of the sweep."""
+    sweep's row. ``ctrl`` must be the controller of the sweep.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The controller of the sweep (checked by the hash of its JSON).
+    res : SweepResult
+    run_id : int
+        In [0, res.n).
+    record_every : int, default 1
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    InvalidValueError
+        If res is not a SweepResult, run_id or record_every is out of range, or ctrl is
+        another controller.
+
+    Examples
+    --------
+    >>> ex = oism.examples.paper()
+    >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3, q=1.0, mu=2.0)
+    >>> res = oism.sweep(ctrl, n=8, seed=1, x0=oism.Ball(2.0), gamma=oism.RandomSines(1.0), T=0.5, progress=False)
+    >>> traj = oism.replay(ctrl, res, 3)
+    >>> bool(traj.summary()["worst_cost"] == res.columns["worst_cost"][3])
+    True
+    """
     if not isinstance(res, SweepResult):
         raise InvalidValueError(f"replay: res must be a SweepResult, got {type(res).__name__}", name="res")
     run_id = _integer(run_id, "run_id", "replay")
