@@ -203,3 +203,31 @@ def test_examples_run(group: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatc
             runner.run(test, clear_globs=False)
     res = runner.summarize(verbose=False)
     assert res.failed == 0, f"{group}: {res.failed} of {res.attempted} doctest examples failed (output above)"
+
+
+def _auto_imported() -> set:
+    """The submodules that a bare ``import oism`` makes attributes (measured in a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = "import oism, types; print(' '.join(k for k, v in vars(oism).items() if isinstance(v, types.ModuleType)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    return set(out.split())
+
+
+@pytest.mark.parametrize("group", sorted(_GROUPS), ids=sorted(_GROUPS))
+def test_examples_import_what_they_use(group: str) -> None:
+    # The doctests above share this process, where every submodule is imported already: an
+    # example must not rely on that (a user's bare `import oism` lacks oism.config, ...).
+    auto = _AUTO
+    src = "\n".join(getattr(o, "__doc__", None) or "" for _, o in _GROUPS[group])
+    examples = "\n".join(line.strip()[4:] for line in src.splitlines() if line.strip().startswith((">>> ", "... ")))
+    for m in re.finditer(r"\boism\.([a-z_]+)\.", examples):
+        sub = m.group(1)
+        if sub in auto or not (Path(oism.__file__).parent / f"{sub}.py").is_file():
+            continue
+        before = examples[: m.start()]
+        assert f"import oism.{sub}" in before, f"{group}: an example uses oism.{sub} without `import oism.{sub}`"
+
+
+_AUTO = _auto_imported()

@@ -238,6 +238,7 @@ class ConfigError(OismError, ValueError):
 
     Examples
     --------
+    >>> import oism.config
     >>> try:
     ...     oism.config.loads("title = 'x'", path="bad.toml")
     ... except oism.ConfigError as e:

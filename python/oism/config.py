@@ -113,6 +113,7 @@ class PlantSpec:
 
     Examples
     --------
+    >>> import oism.config
     >>> ps = oism.config.PlantSpec(A=np.eye(2), B=np.ones((2, 1)), C=np.eye(2))
     >>> ps.n, ps.m, ps.p
     (2, 1, 2)
@@ -172,6 +173,7 @@ class RunConfig:
 
     Examples
     --------
+    >>> import oism.config
     >>> toml = "\\n".join([
     ...     "[[plants]]", "A = [[0, 1], [-2, -3]]", "B = [[0], [1]]", "C = [[1, 0], [0, 1]]",
     ...     "[design]", "T = 5.0", "x0 = [1, 0]",
@@ -312,6 +314,7 @@ def load(path: Union[str, Path]) -> RunConfig:
 
     Examples
     --------
+    >>> import oism.config
     >>> toml = "\\n".join([
     ...     "[[plants]]", "A = [[0, 1], [-2, -3]]", "B = [[0], [1]]", "C = [[1, 0], [0, 1]]",
     ...     "[design]", "T = 5.0", "x0 = [1, 0]",
@@ -360,6 +363,7 @@ def loads(text: str, path: Optional[Union[str, Path]] = None) -> RunConfig:
 
     Examples
     --------
+    >>> import oism.config
     >>> toml = "\\n".join([
     ...     "[[plants]]", "A = [[0, 1], [-2, -3]]", "B = [[0], [1]]", "C = [[1, 0], [0, 1]]",
     ...     "[design]", "T = 5.0", "x0 = [1, 0]",
@@ -595,6 +599,7 @@ def gamma_bound(spec: Mapping[str, Any], m: int) -> float:
 
     Examples
     --------
+    >>> import oism.config
     >>> oism.config.gamma_bound({"kind": "sine", "amplitude": 0.5}, m=4)
     1.0
     """
@@ -631,6 +636,7 @@ def make_gamma(spec: Mapping[str, Any], m: int) -> Any:
 
     Examples
     --------
+    >>> import oism.config
     >>> oism.config.make_gamma({"kind": "sine", "amplitude": 1.0, "omega": 2.0, "phase": 0.0}, m=1)
     Sine(1.0, omega=2.0, phase=0.0)
     """
@@ -709,6 +715,7 @@ def from_dict(data: Mapping[str, Any], path: Optional[Union[str, Path]] = None) 
 
     Examples
     --------
+    >>> import oism.config
     >>> data = {"plants": [{"A": [[0, 1], [-2, -3]], "B": [[0], [1]], "C": [[1, 0], [0, 1]]}],
     ...         "design": {"T": 5.0, "x0": [1, 0]}, "controller": {"q": 1.0, "mu": 2.0}}
     >>> oism.config.from_dict(data).system()
@@ -862,6 +869,7 @@ def from_example(
 
     Examples
     --------
+    >>> import oism.config
     >>> cfg = oism.config.from_example(oism.examples.paper())
     >>> cfg.N, cfg.q, cfg.mu, cfg.dt
     (3, 1.0, 2.0, 0.0001)

@@ -66,6 +66,21 @@ def trajectory_columns(traj: Any, system: Any = None) -> Dict[str, np.ndarray]:
     -------
     dict of str to numpy.ndarray
         Insertion-ordered; every column has one entry per recorded sample.
+
+    Raises
+    ------
+    ValueError
+        If system's offsets do not match the trajectory's widths.
+
+    Examples
+    --------
+    >>> import oism.frames
+    >>> ex = oism.examples.paper()
+    >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3)
+    >>> traj = oism.simulate(ctrl, ex.x0, gamma=oism.Sine(1.0), T=0.1)
+    >>> cols = oism.frames.trajectory_columns(traj, ex.system)
+    >>> list(cols)[:4], cols["t"].shape
+    (['t', 'x1_1', 'x1_2', 'x1_3'], (101,))
     """
     out: Dict[str, np.ndarray] = {"t": np.asarray(traj.t, dtype=float).ravel()}
     xoffs = plant_offsets(traj, system)
@@ -97,6 +112,19 @@ def trajectory_frame(traj: Any, system: Any = None, *, index: Optional[str] = "t
     index
         The column to use as the index (default ``"t"``); None keeps a RangeIndex and ``t`` as a
         column.
+
+    Returns
+    -------
+    pandas.DataFrame
+
+    Examples
+    --------
+    >>> import oism.frames
+    >>> ex = oism.examples.paper()
+    >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3)
+    >>> traj = oism.simulate(ctrl, ex.x0, gamma=oism.Sine(1.0), T=0.1)
+    >>> oism.frames.trajectory_frame(traj, ex.system).shape
+    (101, 30)
 
     Raises
     ------

@@ -47,14 +47,45 @@ def accuracy_vs_dt(
     x(0) is the design's ± ``offset`` per component (+ on even indices, − on odd), γ = sin t
     (``gamma=None``), q = 1, μ = 1.5, window t ∈ [2.5, 5].
 
-    Returns one dict per dt, in the order given: ``dt``, ``tau`` (the filter time constant
-    used), ``settled_error`` and ``ratio`` = the previous row's settled_error divided by this
-    one's (how much the error fell; NaN on the first row).
+    Parameters
+    ----------
+    dts : sequence of float, default (1e-3, 1e-4, 1e-5)
+        Sample times.
+    design : MinMaxDesign, optional
+        Default: the min-max design of :func:`oism.examples.paper`.
+    x0 : array_like, shape (n̄,), optional
+        The true x(0) (default: the design's x0 ± offset).
+    offset : float, default 0.3
+    q, mu : float, default 1.0, 1.5
+        The controller's A2 and A3 bounds (μ = 1.5 as in docs/observer.md, table 1).
+    gains : "auto", "paper" or dict, default "auto"
+    gamma : optional
+        As :func:`oism.simulate`.
+    T : float, optional
+    settle_time : float, default 2.5
+    record_every : int, default 1000
 
-    Raises ``TypeError`` if ``design`` is not an :class:`oism.MinMaxDesign` or ``dts`` is not a
-    sequence, and the oism errors of :class:`oism.Controller` / :func:`oism.simulate` (naming
-    ``dt``, ``x0``, ``q``, ...) for bad values; ``offset`` must be a finite real
-    (``InvalidValueError`` named ``offset``).
+    Returns
+    -------
+    list of dict
+        One per dt, in the order given: ``dt``, ``tau`` (the filter time constant used),
+        ``settled_error`` and ``ratio`` = the previous row's settled_error divided by this
+        one's (how much the error fell; NaN on the first row).
+
+    Raises
+    ------
+    TypeError
+        If ``design`` is not an :class:`oism.MinMaxDesign` or ``dts`` is not a sequence.
+    InvalidValueError
+        If ``offset`` is not a finite real, or (with ShapeError and the other oism errors of
+        :class:`oism.Controller` / :func:`oism.simulate`) a value is bad (naming ``dt``,
+        ``x0``, ``q``, ...).
+
+    Examples
+    --------
+    >>> rows = oism.studies.accuracy_vs_dt((1e-3,), T=0.5, settle_time=0.25)
+    >>> [sorted(r) for r in rows]
+    [['dt', 'ratio', 'settled_error', 'tau']]
     """
     if design is None:
         ex = examples.paper()
@@ -100,7 +131,29 @@ def accuracy_vs_dt(
 
 
 def format_table(rows: Sequence[dict[str, float]]) -> str:
-    """A Markdown table of :func:`accuracy_vs_dt` rows."""
+    """A Markdown table of :func:`accuracy_vs_dt` rows.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        With ``dt``, ``tau``, ``settled_error`` and ``ratio``.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    KeyError
+        If a row lacks one of the keys.
+
+    Examples
+    --------
+    >>> print(oism.studies.format_table([{"dt": 1e-3, "tau": 0.03, "settled_error": 1e-4, "ratio": float("nan")}]))
+    | dt | tau | settled error | ratio |
+    |---|---|---|---|
+    | 1e-03 | 3.000e-02 | 1.000e-04 | – |
+    """
     lines = ["| dt | tau | settled error | ratio |", "|---|---|---|---|"]
     for r in rows:
         ratio = "–" if math.isnan(r["ratio"]) else f"{r['ratio']:.2f}"
