@@ -68,7 +68,33 @@ def _figure(pyplot: Optional[bool] = None, figsize: Tuple[float, float] = FIGSIZ
 
 def save(fig: Any, path: Union[str, Path]) -> Path:
     """Saves a figure as PNG at :data:`DPI` (exactly :data:`FIGSIZE_PX` pixels for the
-    figures of this module) and closes it if pyplot manages it."""
+    figures of this module) and closes it if pyplot manages it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OSError
+        If the file cannot be written.
+    AttributeError
+        If fig is not a Figure.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> oism.plots.save(oism.plots.fig_s(traj), "s.png").name
+    's.png'
+    """
     path = Path(path)
     fig.savefig(path, dpi=DPI, format="png")
     if "matplotlib.pyplot" in sys.modules:
@@ -85,6 +111,27 @@ def plant_offsets(traj: Any = None, system: Any = None) -> List[int]:
     Taken from ``system.x_offsets`` (a :class:`oism.MultiPlant` or a
     :class:`oism.config.RunConfig`), else from the trajectory (``traj.x_offsets`` or
     ``traj.system.x_offsets``, if the bindings provide them), else one block of all of x.
+
+    Parameters
+    ----------
+    traj : Trajectory, optional
+    system : MultiPlant or RunConfig, optional
+
+    Returns
+    -------
+    list of int
+        N + 1 offsets.
+
+    Raises
+    ------
+    AttributeError
+        If neither gives offsets and traj has no ``x``.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> oism.plots.plant_offsets(system=oism.examples.paper().system)
+    [0, 3, 6, 9]
     """
     for src in (system, traj, getattr(traj, "system", None), getattr(traj, "controller", None)):
         offs = getattr(src, "x_offsets", None) if src is not None else None
@@ -105,7 +152,41 @@ def _as2d(a: np.ndarray) -> np.ndarray:
 def fig_states(traj: Any, plant: int = 0, *, system: Any = None, pyplot: Optional[bool] = None) -> Any:
     """Plant ``plant``'s (0-based) state x_a(t) against the estimate x̂_a(t): the paper's
     Figs. 1–3 (one per plant). x̂ = x̃ + H⁺ V is the hierarchical observer's output (spec §3,
-    eq. (47)); in a full-state run it equals x."""
+    eq. (47)); in a full-state run it equals x.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run of :func:`oism.simulate`.
+    plant : int, default 0
+        0-based plant index.
+    system : MultiPlant, optional
+        Splits x by plant (default: the trajectory's offsets, else one block).
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    IndexError
+        If plant is not a plant index.
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_states(traj, 1, system=ex.system)
+    >>> len(fig.axes)
+    3
+    """
     offs = plant_offsets(traj, system)
     lo, hi = offs[plant], offs[plant + 1]
     t, x, xh = _arrays(traj, "t", "x", "x_hat")
@@ -125,7 +206,36 @@ def fig_error(
     traj: Any, component: int = 2, *, system: Any = None, pyplot: Optional[bool] = None
 ) -> Any:
     """Component ``component`` (0-based; the paper's Fig. 4 shows the third, 2) of the
-    estimation error x_a − x̂_a for every plant. A plant with fewer states shows its last one."""
+    estimation error x_a − x̂_a for every plant. A plant with fewer states shows its last one.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run of :func:`oism.simulate`.
+    component : int, default 2
+        0-based state component.
+    system : MultiPlant, optional
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_error(traj, system=ex.system)
+    """
     offs = plant_offsets(traj, system)
     t, x, xh = _arrays(traj, "t", "x", "x_hat")
     e = x - xh
@@ -156,6 +266,25 @@ def fig_u0(traj: Any, full_state: Any = None, *, pyplot: Optional[bool] = None) 
     full_state
         The full-state run (its ``u0`` is u0(x)); if None, ``traj.u0_true`` (u0 evaluated at the
         true state along the output-feedback run) is used instead.
+    pyplot : bool, optional
+        As :func:`fig_states`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_u0(traj)
     """
     t, u0 = _arrays(traj, "t", "u0")
     u0 = _as2d(u0)
@@ -183,7 +312,37 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
     """|s_j(t)| of the output integral sliding variable ``s = G y + σ`` (spec §2, eqs. (11), (13)) on a
     log scale; zeros (s(0) = 0 exactly) are not drawn. ``beta_dt`` (default: ``max β·dt`` from
     ``traj.summary()`` when available) is drawn as the O(β dt) reference of a sampled sliding
-    mode."""
+    mode.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run of :func:`oism.simulate`.
+    beta_dt : float, optional
+        The reference line (default: ``max_beta_dt`` of the summary).
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+    TypeError
+        If beta_dt is not a number.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_s(traj)
+    """
     t, s = _arrays(traj, "t", "s")
     s = np.abs(_as2d(s))
     if beta_dt is None:
@@ -214,7 +373,32 @@ def _summary(traj: Any) -> dict:
 def fig_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
     """The min-max LQ design (spec §4): the weights λ* on the simplex, the plant costs h_a(λ*)
     against the value V* (plants with λ*_a > 0 are equalised at V*), and per iteration the
-    certified bracket ``D(λ_k) ≤ V* ≤ J(λ_k)`` (dual and upper bound) with the gap ``J − D``."""
+    certified bracket ``D(λ_k) ≤ V* ≤ J(λ_k)`` (dual and upper bound) with the gap ``J − D``.
+
+    Parameters
+    ----------
+    des : MinMaxDesign
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If des is not a design.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_design(des)
+    """
     w = np.asarray(des.weights, dtype=float)
     h = np.asarray(des.costs, dtype=float)
     N = w.shape[0]
@@ -274,6 +458,27 @@ def plot_trajectory(
     system
         Anything with ``x_offsets`` (a :class:`oism.MultiPlant`) to split x by plant; without
         it the trajectory's own offsets are used if it has them, else x is one block.
+    pyplot : bool, optional
+        As :func:`fig_states`.
+    title : str, optional
+        The figure's title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.plot_trajectory(traj, system=ex.system)
     """
     offs = plant_offsets(traj, system)
     t, x, xh, u, u0, s, g = _arrays(traj, "t", "x", "x_hat", "u", "u0", "s", "gamma")
@@ -309,7 +514,32 @@ def plot_trajectory(
 
 
 def plot_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
-    """The design figure of :func:`fig_design` (for notebooks: ``oism.plots.plot_design(des)``)."""
+    """The design figure of :func:`fig_design` (for notebooks: ``oism.plots.plot_design(des)``).
+
+    Parameters
+    ----------
+    des : MinMaxDesign
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If des is not a design.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.plot_design(des)
+    """
     return fig_design(des, pyplot=pyplot)
 
 
