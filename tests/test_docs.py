@@ -30,6 +30,7 @@ import sys
 from pathlib import Path
 from typing import Iterator, List, NamedTuple
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -254,3 +255,29 @@ def test_config_error_transcript_is_what_oism_prints(tmp_path: Path) -> None:
         r = subprocess.run([sys.executable, "-m", "oism", "run", "bad.toml"], capture_output=True, text=True,
                            cwd=tmp_path, env=env, timeout=300)
         assert r.returncode == 2 and r.stderr.strip() == line, (line, r.returncode, r.stderr)
+
+
+def test_one_example_one_mu() -> None:
+    """The paper's example has one q, μ, dt everywhere: oism.examples.paper(), examples/paper.toml,
+    `oism demo` (config.from_example), the README's Python and Rust, the Rust constants and the
+    Rust `run_saved --write-example`."""
+    import oism
+    import oism.config
+
+    ex = oism.examples.paper()
+    # A3 holds for the nominal x(0) of every plant
+    offs = ex.system.x_offsets
+    assert max(np.linalg.norm(ex.x0[a:b]) for a, b in zip(offs, offs[1:])) <= ex.mu
+    toml = oism.config.load(ROOT / "examples" / "paper.toml")
+    demo = oism.config.from_example(ex)
+    assert (toml.q, toml.mu, toml.dt) == (demo.q, demo.mu, demo.dt) == (ex.q, ex.mu, ex.dt) == (1.0, 2.0, 1e-4)
+    readme = blocks(ROOT / "README.md")
+    py = next(b.code for b in readme if b.lang == "python")
+    assert f"dt=1e-4, q=1.0, mu=2.0" in py
+    rust = next(b.code for b in readme if b.lang == "rust")
+    assert "ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4)" in rust
+    consts = (ROOT / "crates/oism-design/src/examples.rs").read_text(encoding="utf-8")
+    for line in ("pub const PAPER_Q: f64 = 1.0;", "pub const PAPER_MU: f64 = 2.0;", "pub const PAPER_DT: f64 = 1e-4;"):
+        assert line in consts
+    saved = (ROOT / "crates/oism-design/examples/run_saved.rs").read_text(encoding="utf-8")
+    assert "ControllerSpec::new(Bound::Constant(PAPER_Q), PAPER_MU, PAPER_DT)" in saved
