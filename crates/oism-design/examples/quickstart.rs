@@ -3,6 +3,7 @@
 use oism_design::examples::{paper_system, paper_x0, PAPER_T};
 use oism_design::{minmax_lq, simulate, Bound, ControllerSpec, Gamma, MinMaxOptions};
 
+/// Designs, tunes and simulates the paper's example.
 pub fn main() -> oism_design::Result<()> {
     let sys = paper_system(); // A1, A4, A5 checked
     let des = minmax_lq(&sys, &paper_x0(), PAPER_T, &MinMaxOptions::default())?;
