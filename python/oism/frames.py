@@ -69,8 +69,9 @@ def trajectory_columns(traj: Any, system: Any = None) -> Dict[str, np.ndarray]:
 
     Raises
     ------
-    ValueError
-        If system's offsets do not match the trajectory's widths.
+    AttributeError
+        If traj is not a trajectory. (A system whose offsets do not match the trajectory is
+        not detected.)
 
     Examples
     --------

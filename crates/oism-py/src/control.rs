@@ -542,7 +542,7 @@ fn with_config(mut g: Value, ctrl: &Controller) -> Value {
 /// ShapeError
 ///     If x_tilde0 or a matrix gain has the wrong shape.
 /// DesignError
-///     If the tuning fails (no stable observer, a window that does not fit the horizon).
+///     If the tuning fails (a solver of the gain design).
 /// TypeError
 ///     If des is not a MinMaxDesign.
 ///

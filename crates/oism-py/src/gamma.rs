@@ -289,7 +289,7 @@ impl PySine {
 /// Raises
 /// ------
 /// InvalidValueError
-///     If terms is empty or an item fails while iterating.
+///     If iterating over terms fails (the exception chained).
 /// TypeError
 ///     If an item is not a Sine.
 ///

@@ -34,9 +34,8 @@ use pyo3::types::{PyList, PyType};
 /// ShapeError
 ///     If the matrices do not fit together (the argument is named by ``.name``).
 /// InvalidValueError
-///     If an entry is not finite or Q, G is not symmetric positive semidefinite.
-/// TypeError
-///     If an argument is not array-like (or d not callable).
+///     If an argument cannot be read as an array of floats, an entry is not finite, or Q, G
+///     is not symmetric positive semidefinite.
 ///
 /// Examples
 /// --------

@@ -464,8 +464,8 @@ impl PyTrajectory {
     ///
     /// Raises
     /// ------
-    /// ShapeError
-    ///     If system does not match the trajectory.
+    /// ImportError
+    ///     If matplotlib cannot be imported.
     #[pyo3(signature = (system = None))]
     fn plot<'py>(
         slf: &Bound<'py, Self>,
