@@ -90,7 +90,33 @@ def _legend(fig: Any, handles: Sequence[Any], where: str = "lower", ncol: Option
 
 def save(fig: Any, path: Union[str, Path]) -> Path:
     """Saves a figure as PNG at :data:`DPI` (exactly :data:`FIGSIZE_PX` pixels for the
-    figures of this module) and closes it if pyplot manages it."""
+    figures of this module) and closes it if pyplot manages it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OSError
+        If the file cannot be written.
+    AttributeError
+        If fig is not a Figure.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> oism.plots.save(oism.plots.fig_s(traj), "s.png").name
+    's.png'
+    """
     path = Path(path)
     fig.savefig(path, dpi=DPI, format="png")
     if "matplotlib.pyplot" in sys.modules:
@@ -107,6 +133,27 @@ def plant_offsets(traj: Any = None, system: Any = None) -> List[int]:
     Taken from ``system.x_offsets`` (a :class:`oism.MultiPlant` or a
     :class:`oism.config.RunConfig`), else from the trajectory (``traj.x_offsets`` or
     ``traj.system.x_offsets``, if the bindings provide them), else one block of all of x.
+
+    Parameters
+    ----------
+    traj : Trajectory, optional
+    system : MultiPlant or RunConfig, optional
+
+    Returns
+    -------
+    list of int
+        N + 1 offsets.
+
+    Raises
+    ------
+    AttributeError
+        If neither gives offsets and traj has no ``x``.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> oism.plots.plant_offsets(system=oism.examples.paper().system)
+    [0, 3, 6, 9]
     """
     for src in (system, traj, getattr(traj, "system", None), getattr(traj, "controller", None)):
         offs = getattr(src, "x_offsets", None) if src is not None else None
@@ -198,7 +245,41 @@ def fig_states(traj: Any, plant: int = 0, *, system: Any = None, pyplot: Optiona
 
     One row per state component and a last row with ‖x_a − x̂_a‖ on a log scale; the left
     column is the whole run, the right one zooms on t ≤ :data:`ZOOM_TC` · t_c, where the
-    estimate converges (a transient of a few hundredths of a second in the paper's example)."""
+    estimate converges (a transient of a few hundredths of a second in the paper's example).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run of :func:`oism.simulate`.
+    plant : int, default 0
+        0-based plant index.
+    system : MultiPlant, optional
+        Splits x by plant (default: the trajectory's offsets, else one block).
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    IndexError
+        If plant is not a plant index.
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_states(traj, 1, system=ex.system)
+    >>> len(fig.axes)  # 3 states and the log-scale error, each whole run and zoomed
+    8
+    """
     offs = plant_offsets(traj, system)
     lo, hi = offs[plant], offs[plant + 1]
     t, x, xh = _arrays(traj, "t", "x", "x_hat")
@@ -239,7 +320,36 @@ def fig_error(
 ) -> Any:
     """Component ``component`` (0-based; the paper's Fig. 4 shows the third, 2) of the
     estimation error x_a − x̂_a for every plant (one row each; the right column zooms on
-    t ≤ :data:`ZOOM_TC` · t_c). A plant with fewer states shows its last one."""
+    t ≤ :data:`ZOOM_TC` · t_c). A plant with fewer states shows its last one.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run of :func:`oism.simulate`.
+    component : int, default 2
+        0-based state component.
+    system : MultiPlant, optional
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_error(traj, system=ex.system)
+    """
     offs = plant_offsets(traj, system)
     t, x, xh = _arrays(traj, "t", "x", "x_hat")
     t_z = _zoom_end(traj, t)
@@ -283,6 +393,25 @@ def fig_u0(traj: Any, full_state: Any = None, *, pyplot: Optional[bool] = None) 
     full_state
         The full-state run (its ``u0`` is u0(x)); if None, ``traj.u0_true`` (u0 evaluated at the
         true state along the output-feedback run) is used instead.
+    pyplot : bool, optional
+        As :func:`fig_states`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_u0(traj)
     """
     t, u0 = _arrays(traj, "t", "u0")
     u0 = _as2d(u0)
@@ -352,7 +481,40 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
     β(t)·dt where |γ| is large (on the demo: by up to 76 %, where γ = sin t ≈ ±1). At t ≈ 0,
     |s| ≈ β(0)·dt: β(t) starts high to cover the estimation error before x̂ has converged (on
     the demo β = 9.8 until the first window estimates, 1.3 from t = 0.02 s on; t_c = 0.025 s);
-    the figure says so when it happens."""
+    the figure says so when it happens.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run of :func:`oism.simulate`.
+    beta_dt : float, optional
+        The constant reference line when ``ctrl`` is not given (default: ``max_beta_dt`` of
+        the summary).
+    ctrl : Controller, optional
+        The run's controller: the reference is then its β(t)·dt (and (β(t) + |γ(t)|)·dt).
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+    TypeError
+        If beta_dt is not a number.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_s(traj)
+    """
     t, s, g = _arrays(traj, "t", "s", "gamma")
     s = np.abs(_as2d(s))
     g = np.abs(_as2d(g)).max(axis=1)
@@ -407,7 +569,32 @@ def fig_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
     """The min-max LQ design (spec §4): the weights λ* on the simplex, the plant costs h_a(λ*)
     against the value V* (the active plants, λ*_a > 0, are equalised at V*), and per iteration
     the certified bracket ``D(λ_k) ≤ V* ≤ J(λ_k)`` (dual and upper bound) with the gap ``J − D``
-    on a log scale, floored at ε·V* (ε the machine epsilon) so that a gap of 0 stays visible."""
+    on a log scale, floored at ε·V* (ε the machine epsilon) so that a gap of 0 stays visible.
+
+    Parameters
+    ----------
+    des : MinMaxDesign
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If des is not a design.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.fig_design(des)
+    """
     from matplotlib.patches import Patch
 
     w = np.asarray(des.weights, dtype=float)
@@ -479,6 +666,27 @@ def plot_trajectory(
     system
         Anything with ``x_offsets`` (a :class:`oism.MultiPlant`) to split x by plant; without
         it the trajectory's own offsets are used if it has them, else x is one block.
+    pyplot : bool, optional
+        As :func:`fig_states`.
+    title : str, optional
+        The figure's title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If traj is not a trajectory.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.plot_trajectory(traj, system=ex.system)
     """
     offs = plant_offsets(traj, system)
     t, x, xh, u, u0, s, g = _arrays(traj, "t", "x", "x_hat", "u", "u0", "s", "gamma")
@@ -518,7 +726,32 @@ def plot_trajectory(
 
 
 def plot_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
-    """The design figure of :func:`fig_design` (for notebooks: ``oism.plots.plot_design(des)``)."""
+    """The design figure of :func:`fig_design` (for notebooks: ``oism.plots.plot_design(des)``).
+
+    Parameters
+    ----------
+    des : MinMaxDesign
+    pyplot : bool, optional
+        Make the figure with pyplot (default: if pyplot is imported already) or as a bare
+        Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    AttributeError
+        If des is not a design.
+
+    Examples
+    --------
+    >>> import oism.plots
+    >>> ex = oism.examples.paper()
+    >>> des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    >>> traj = oism.simulate(oism.Controller(des, dt=1e-3), ex.x0, gamma=oism.Sine(1.0), T=0.2)
+    >>> fig = oism.plots.plot_design(des)
+    """
     return fig_design(des, pyplot=pyplot)
 
 
