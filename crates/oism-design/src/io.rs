@@ -1,11 +1,12 @@
 //! Saving and loading a controller as JSON.
 //!
-//! The format (`"format": "oism-controller"`, `"version": 1`) is one JSON object:
+//! The format (`"format": "oism-controller"`, `"version": 2`) is one JSON object:
 //!
 //! ```text
 //! {
 //!   "format": "oism-controller",
-//!   "version": 1,
+//!   "version": 2,
+//!   "checksum": "fnv1a64:0123456789abcdef",  // over the rest of the document, see below
 //!   "controller": {                       // oism_core::ControllerConfig
 //!     "plants": [ {"a": [[..],..], "b": [[..],..], "c": [[..],..]}, ... ],   // matrices as rows
 //!     "dt": 1e-4,
@@ -29,17 +30,41 @@
 //! }
 //! ```
 //!
-//! Loading checks the format name and version and rebuilds (and so re-validates) the controller.
+//! Loading checks the format name and version, the checksum, the shapes of `costs` against the
+//! plants (`costs.q[a]`, `costs.g[a]` n_a×n_a, `costs.r` m×m, `costs.designed` one per plant,
+//! all finite) and rebuilds (and so re-validates) the controller.
+//!
+//! **Checksum** (version 2): `"fnv1a64:"` and 16 hex digits, the 64-bit FNV-1a hash of the
+//! canonical form of the document without its `"checksum"` key: compact JSON, object keys
+//! sorted, numbers as serde_json writes them (the shortest text that reads back to the same
+//! f64). Whitespace, key order and number spelling (`1e-4` or `0.0001`) do not change it, so a
+//! document re-formatted by another JSON tool still loads; a changed value does (any one changed
+//! byte always changes an FNV-1a hash). A mismatch is an error named `checksum`. A version-2
+//! document without a checksum is refused; version-1 documents (written before checksums)
+//! load unchecked. To edit a file by hand, load it, change it in code and save it again — or
+//! remove `"checksum"` and set `"version": 1`.
+//!
+//! **Files** are read by [`read_text`]: regular files only (a FIFO, a device such as
+//! `/dev/zero` or a directory is refused before it is opened) of at most [`MAX_FILE_BYTES`].
+//! [`save`] writes atomically (a temporary file in the same folder, then a rename) and refuses
+//! a document over the cap, so that whatever it writes can be read back.
 use crate::simulate::CostWeights;
 use crate::tuning::Gains;
 use oism_core::{Controller, ControllerConfig, Error, Result};
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::io::Read;
 use std::path::Path;
 
 /// The format name.
 pub const FORMAT: &str = "oism-controller";
-/// The format version.
-pub const VERSION: u32 = 1;
+/// The format version written (2: with a checksum). Versions 1..=VERSION are read.
+pub const VERSION: u32 = 2;
+/// The key of the checksum.
+pub const CHECKSUM_KEY: &str = "checksum";
+/// The largest file oism reads (controller documents, `oism run` configurations, sweep
+/// checkpoint parts): 256 MiB. A file over it is refused before it is read.
+pub const MAX_FILE_BYTES: u64 = 256 << 20;
 
 /// A saved controller with what is needed to run and judge it.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -87,42 +112,337 @@ impl SavedController {
     pub fn build(&self) -> Result<Controller> {
         Controller::new(self.controller.clone())
     }
-    /// As a JSON string.
+    /// As a JSON string (with its checksum).
     pub fn to_json(&self) -> Result<String> {
-        serde_json::to_string_pretty(self)
+        let mut v = serde_json::to_value(self)
+            .map_err(|e| Error::value("controller", format!("cannot serialise: {e}")))?;
+        seal(&mut v);
+        serde_json::to_string_pretty(&v)
             .map_err(|e| Error::value("controller", format!("cannot serialise: {e}")))
     }
-    /// From a JSON string.
+    /// From a JSON string: the format, version and checksum are checked first, then the fields
+    /// (see the module documentation).
     pub fn from_json(s: &str) -> Result<Self> {
-        let v: SavedController = serde_json::from_str(s)
+        let doc: Value = serde_json::from_str(s)
             .map_err(|e| Error::value("json", format!("not an oism controller: {e}")))?;
-        if v.format != FORMAT {
-            return Err(Error::value(
-                "format",
-                format!("expected \"{FORMAT}\", got \"{}\"", v.format),
-            ));
-        }
-        if v.version != VERSION {
-            return Err(Error::value(
-                "version",
-                format!("expected {VERSION}, got {}", v.version),
-            ));
-        }
+        check_header(&doc)?;
+        let v: SavedController = serde_json::from_value(doc)
+            .map_err(|e| Error::value("json", format!("not an oism controller: {e}")))?;
+        v.check_costs()?;
         Ok(v)
+    }
+    /// `costs` agrees with the plants: `q[a]`, `g[a]` n_a×n_a, `r` m×m, one `designed` cost
+    /// per plant, all finite.
+    fn check_costs(&self) -> Result<()> {
+        let Some(c) = &self.costs else {
+            return Ok(());
+        };
+        let plants = &self.controller.plants;
+        let big_n = plants.len();
+        for (key, list) in [("costs.q", &c.q), ("costs.g", &c.g)] {
+            if list.len() != big_n {
+                return Err(Error::shape(
+                    key,
+                    format!("{big_n} matrices (one per plant)"),
+                    format!("{} matrices", list.len()),
+                ));
+            }
+            for (a, (w, p)) in list.iter().zip(plants).enumerate() {
+                let n = p.a.nrows();
+                if w.shape() != (n, n) {
+                    let (r, k) = w.shape();
+                    return Err(Error::shape(
+                        &format!("{key}[{a}]"),
+                        format!("{n}x{n}"),
+                        format!("{r}x{k}"),
+                    ));
+                }
+                finite_all(w.as_slice(), &format!("{key}[{a}]"))?;
+            }
+        }
+        let m = plants.first().map_or(0, |p| p.b.ncols());
+        if c.r.shape() != (m, m) {
+            let (r, k) = c.r.shape();
+            return Err(Error::shape(
+                "costs.r",
+                format!("{m}x{m}"),
+                format!("{r}x{k}"),
+            ));
+        }
+        finite_all(c.r.as_slice(), "costs.r")?;
+        if let Some(d) = &c.designed {
+            if d.len() != big_n {
+                return Err(Error::shape(
+                    "costs.designed",
+                    format!("({big_n},) (one cost per plant)"),
+                    format!("({},)", d.len()),
+                ));
+            }
+            finite_all(d, "costs.designed")?;
+        }
+        if let Some(v) = c.designed_value {
+            finite_all(&[v], "costs.designed_value")?;
+        }
+        Ok(())
     }
 }
 
-/// Writes a saved controller to a file.
-pub fn save(path: impl AsRef<Path>, saved: &SavedController) -> Result<()> {
-    let p = path.as_ref();
-    std::fs::write(p, saved.to_json()?)
-        .map_err(|e| Error::value("path", format!("cannot write {}: {e}", p.display())))
+fn finite_all(xs: &[f64], name: &str) -> Result<()> {
+    match xs.iter().find(|x| !x.is_finite()) {
+        Some(x) => Err(Error::value(name, format!("must be finite, got {x}"))),
+        None => Ok(()),
+    }
 }
 
-/// Reads a saved controller from a file.
+/// Checks the format name, the version and (from version 2 on) the checksum of a parsed
+/// controller document.
+pub fn check_header(doc: &Value) -> Result<()> {
+    let Some(obj) = doc.as_object() else {
+        return Err(Error::value(
+            "json",
+            "not an oism controller: expected a JSON object",
+        ));
+    };
+    match obj.get("format") {
+        Some(Value::String(f)) if f == FORMAT => {}
+        Some(Value::String(f)) => {
+            return Err(Error::value(
+                "format",
+                format!("expected \"{FORMAT}\", got \"{f}\""),
+            ))
+        }
+        Some(other) => {
+            return Err(Error::value(
+                "format",
+                format!("expected \"{FORMAT}\", got {other}"),
+            ))
+        }
+        None => {
+            return Err(Error::value(
+                "format",
+                "is missing (not an oism controller)",
+            ))
+        }
+    }
+    let version = match obj.get("version").map(Value::as_u64) {
+        Some(Some(v)) if (1..=u64::from(VERSION)).contains(&v) => v,
+        Some(_) => {
+            return Err(Error::value(
+                "version",
+                format!(
+                    "expected 1 to {VERSION}, got {}",
+                    obj.get("version").unwrap_or(&Value::Null)
+                ),
+            ))
+        }
+        None => return Err(Error::value("version", "is missing")),
+    };
+    match obj.get(CHECKSUM_KEY) {
+        None if version >= 2 => Err(Error::value(
+            CHECKSUM_KEY,
+            format!("is missing (a version-{version} document always has one)"),
+        )),
+        None => Ok(()),
+        Some(Value::String(got)) => {
+            let want = checksum(doc);
+            if *got == want {
+                Ok(())
+            } else {
+                Err(Error::value(
+                    CHECKSUM_KEY,
+                    format!(
+                        "mismatch: the document says {got}, its content hashes to {want}; it was \
+                         changed or damaged after it was written"
+                    ),
+                ))
+            }
+        }
+        Some(other) => Err(Error::value(
+            CHECKSUM_KEY,
+            format!("must be a string \"fnv1a64:<16 hex digits>\", got {other}"),
+        )),
+    }
+}
+
+/// The checksum of a document (its `"checksum"` key left out): `"fnv1a64:"` and 16 hex digits
+/// (see the module documentation).
+pub fn checksum(doc: &Value) -> String {
+    let mut text = String::new();
+    canonical(doc, true, &mut text);
+    format!("fnv1a64:{:016x}", fnv1a64(text.as_bytes()))
+}
+
+/// Sets (or replaces) the `"checksum"` key of a document object.
+pub fn seal(doc: &mut Value) {
+    let sum = checksum(doc);
+    if let Value::Object(o) = doc {
+        o.insert(CHECKSUM_KEY.into(), Value::String(sum));
+    }
+}
+
+/// The 64-bit FNV-1a hash.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// Compact JSON with sorted keys (`top`: the checksum key of the outer object left out).
+fn canonical(v: &Value, top: bool, out: &mut String) {
+    match v {
+        Value::Object(o) => {
+            let mut keys: Vec<&String> = o
+                .keys()
+                .filter(|k| !(top && k.as_str() == CHECKSUM_KEY))
+                .collect();
+            keys.sort();
+            out.push('{');
+            for (i, k) in keys.into_iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                out.push_str(&Value::String(k.clone()).to_string());
+                out.push(':');
+                canonical(&o[k], false, out);
+            }
+            out.push('}');
+        }
+        Value::Array(a) => {
+            out.push('[');
+            for (i, x) in a.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                canonical(x, false, out);
+            }
+            out.push(']');
+        }
+        other => out.push_str(&other.to_string()),
+    }
+}
+
+/// Reads a text file of at most [`MAX_FILE_BYTES`]: regular files only, checked before the
+/// file is opened (a FIFO would block, `/dev/zero` never ends) and again on the open handle.
+/// Every failure is an error named `path` whose message starts "cannot read <path>".
+pub fn read_text(path: impl AsRef<Path>) -> Result<String> {
+    let p = path.as_ref();
+    let fail = |why: String| Error::value("path", format!("cannot read {}: {why}", p.display()));
+    let regular = |md: &std::fs::Metadata| -> Result<()> {
+        if !md.is_file() {
+            return Err(fail(format!(
+                "not a regular file (a {}); oism reads regular files only",
+                kind(md)
+            )));
+        }
+        if md.len() > MAX_FILE_BYTES {
+            return Err(fail(format!(
+                "{} bytes, over the {MAX_FILE_BYTES}-byte cap (MAX_FILE_BYTES)",
+                md.len()
+            )));
+        }
+        Ok(())
+    };
+    regular(&std::fs::metadata(p).map_err(|e| fail(e.to_string()))?)?;
+    let f = std::fs::File::open(p).map_err(|e| fail(e.to_string()))?;
+    regular(&f.metadata().map_err(|e| fail(e.to_string()))?)?;
+    // The size may grow after the stat (or be 0 for /proc files): read one byte past the cap.
+    let mut bytes = Vec::new();
+    f.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| fail(e.to_string()))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(fail(format!(
+            "over the {MAX_FILE_BYTES}-byte cap (MAX_FILE_BYTES)"
+        )));
+    }
+    String::from_utf8(bytes).map_err(|_| fail("stream did not contain valid UTF-8".into()))
+}
+
+fn kind(md: &std::fs::Metadata) -> &'static str {
+    let t = md.file_type();
+    if t.is_dir() {
+        return "directory";
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return "FIFO";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "device";
+        }
+        if t.is_socket() {
+            return "socket";
+        }
+    }
+    "special file"
+}
+
+/// Writes a text file atomically (a temporary file beside it, flushed, then renamed over it),
+/// refusing text over [`MAX_FILE_BYTES`] (it could not be read back). Failures are errors named
+/// `path` whose message starts "cannot write <path>".
+pub fn write_text(path: impl AsRef<Path>, text: &str) -> Result<()> {
+    use std::io::Write;
+    let p = path.as_ref();
+    let fail = |why: String| Error::value("path", format!("cannot write {}: {why}", p.display()));
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(fail(format!(
+            "the document is {} bytes, over the {MAX_FILE_BYTES}-byte cap (MAX_FILE_BYTES) of \
+             what oism reads back",
+            text.len()
+        )));
+    }
+    if p.is_dir() {
+        return Err(fail("is a directory".into()));
+    }
+    let name = p
+        .file_name()
+        .ok_or_else(|| fail("not a file name".into()))?
+        .to_string_lossy();
+    let tmp = p.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    let written = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, p)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(fail(e.to_string()));
+    }
+    Ok(())
+}
+
+/// Writes a saved controller to a file (atomically, see [`write_text`]).
+pub fn save(path: impl AsRef<Path>, saved: &SavedController) -> Result<()> {
+    write_text(path, &saved.to_json()?)
+}
+
+/// Reads a saved controller from a file (see [`read_text`] and
+/// [`SavedController::from_json`]); the errors of the document carry the file's path.
 pub fn load(path: impl AsRef<Path>) -> Result<SavedController> {
     let p = path.as_ref();
-    let s = std::fs::read_to_string(p)
-        .map_err(|e| Error::value("path", format!("cannot read {}: {e}", p.display())))?;
-    SavedController::from_json(&s)
+    let s = read_text(p)?;
+    SavedController::from_json(&s).map_err(|e| in_file(e, &p.display().to_string()))
+}
+
+/// Adds "(in <path>)" to an error's message.
+fn in_file(e: Error, path: &str) -> Error {
+    match e {
+        Error::Value { name, message } => Error::Value {
+            name,
+            message: format!("{message} (in {path})"),
+        },
+        Error::Shape {
+            name,
+            expected,
+            got,
+        } => Error::Shape {
+            name,
+            expected: format!("{expected} (in {path})"),
+            got,
+        },
+        other => other,
+    }
 }

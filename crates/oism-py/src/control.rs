@@ -1,7 +1,8 @@
 //! `oism.Controller`: the tuned closed-loop controller of a min-max design (spec §2–§5), with its
 //! JSON form (save/load, pickling).
 //!
-//! The JSON is the `oism_design::io` format (`"format": "oism-controller"`, version 1, loadable
+//! The JSON is the `oism_design::io` format (`"format": "oism-controller"`, version 2 with its
+//! checksum, which covers the two extra keys too; loadable
 //! by `cargo run -p oism-design --example run_saved -- file.json`) with two extra top-level keys
 //! that the Rust loader ignores: `"x_tilde0"` (the observer's initial estimate, or null) and
 //! `"mu"` (the A3 bound the gains were tuned for, or null). The `"gains"` record is read back
@@ -593,6 +594,7 @@ impl PyController {
                 serde_json::to_value(self.mu).unwrap_or(Value::Null),
             );
         }
+        oism_design::io::seal(&mut v);
         serde_json::to_string_pretty(&v)
             .map_err(|e| Error::value("controller", format!("cannot serialise: {e}")))
     }
@@ -649,9 +651,7 @@ impl PyController {
     }
 
     fn write(&self, path: &PathBuf) -> Result<()> {
-        let s = self.json()?;
-        std::fs::write(path, s)
-            .map_err(|e| Error::value("path", format!("cannot write {}: {e}", path.display())))
+        oism_design::io::write_text(path, &self.json()?)
     }
 }
 
@@ -802,7 +802,7 @@ impl PyController {
         let k = nalgebra::DMatrix::from_row_slice(m, n, &row[..m * n]);
         Ok((mat_to_py(py, &k), vec_to_py(py, &row[m * n..])))
     }
-    /// The JSON document (format `oism-controller` v1, plus `x_tilde0` and `mu`).
+    /// The JSON document (format `oism-controller` v2, plus `x_tilde0` and `mu`, checksummed).
     fn to_json(&self) -> PyResult<String> {
         self.json().py_err()
     }
@@ -824,9 +824,7 @@ impl PyController {
     #[staticmethod]
     fn load(#[pyo3(from_py_with = args::path)] path: PathBuf) -> PyResult<Self> {
         let shown = path.display().to_string();
-        let s = std::fs::read_to_string(&path)
-            .map_err(|e| Error::value("path", format!("cannot read {shown}: {e}")))
-            .py_err()?;
+        let s = oism_design::io::read_text(&path).py_err()?;
         guarded(|| Self::parse(&s))
             .map_err(|e| in_file(e, &shown))
             .py_err()

@@ -22,6 +22,7 @@ pub use errors::to_py;
 #[pymodule]
 fn _oism(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("MAX_FILE_BYTES", oism_design::io::MAX_FILE_BYTES)?;
     m.add_class::<model::PyPlant>()?;
     m.add_class::<model::PyMultiPlant>()?;
     m.add_class::<design::PyMinMaxDesign>()?;
