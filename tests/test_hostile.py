@@ -315,7 +315,8 @@ PYTHON_BASELINES: dict[str, Baseline] = {
     "RandomSines": lambda w: (oism.RandomSines, [1.0], dict(k=2, omega_min=0.2, omega_max=5.0)),
     "sweep": lambda w: (
         oism.sweep, [w["ctrl"], 2, 1],
-        dict(x0=oism.Ball(1.0), gamma=oism.RandomSines(1.0), T=0.005, settle_time=None, progress=False, chunk_size=None),
+        dict(x0=oism.Ball(1.0), gamma=oism.RandomSines(1.0), T=0.005, settle_time=None, progress=False, chunk_size=None,
+             checkpoint=None),
     ),
     "replay": lambda w: (oism.replay, [w["ctrl"], w["res"], 1], dict(record_every=1)),
     "studies.accuracy_vs_dt": lambda w: (
@@ -399,16 +400,9 @@ def test_binding_survives_hostile_arguments(name: str, world: dict[str, Any], tm
     assert out.calls >= 3
 
 
-# python/oism/sweep.py is being reworked by another engineer (issue 7), who has the list: its
-# argument checks let through OverflowError (ints too large for a float), the exceptions of
-# __index__/__len__, numpy's "truth value of an array is ambiguous" for `progress`, a raw
-# ValueError for n = 10**30 and an UnpicklingError for ctrl = b"...".
-_SWEEP_PY = pytest.mark.xfail(reason="python/oism/sweep.py argument checks (issue 7, reported)", strict=False)
-
-
 @pytest.mark.parametrize(
     "name",
-    [pytest.param(n, marks=_SWEEP_PY) if n in ("Ball", "RandomSines", "sweep", "replay") else n for n in sorted(PYTHON_BASELINES)],
+    sorted(PYTHON_BASELINES),
 )
 def test_python_entry_point_survives_hostile_arguments(
     name: str, world: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch

@@ -368,8 +368,11 @@ def test_checkpoint_layout_and_resume(ctrl: Any, tmp_path: Path, count_runs: lis
     assert_same_columns(res.columns, ref.columns)
     assert sum(count_runs) == 20 and res.computed == 20 and res.checkpoint == str(ck)
     names = sorted(p.name for p in ck.iterdir())
-    assert names == ["_meta.json"] + [f"part-{i:010d}.parquet" for i in range(0, 20, 4)]
+    parts = [f"part-{i:010d}.{ext}" for i in range(0, 20, 4) for ext in ("json", "parquet")]
+    assert names == ["_lock", "_meta.json"] + parts
     meta = json.loads((ck / "_meta.json").read_text())
+    record = json.loads((ck / "part-0000000004.json").read_text())
+    assert record["run_ids"] == [4, 5, 6, 7] and len(record["sha256"]) == 64
     assert {k: meta[k] for k in ("n", "seed", "mu", "q", "k", "T")} == dict(n=20, seed=11, mu=MU, q=Q, k=3, T=T)
     assert len(meta["controller_sha256"]) == 64
     # Parts read back with pandas.
@@ -455,7 +458,7 @@ def test_resume_after_kill(tmp_path: Path, count_runs: list[int]) -> None:
     )
     try:
         deadline = time.monotonic() + 120
-        while not list(ck.glob("part-*.parquet")):
+        while not list(ck.glob("part-*.json")):
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no part file after 120 s"
             time.sleep(0.002)
@@ -466,7 +469,8 @@ def test_resume_after_kill(tmp_path: Path, count_runs: list[int]) -> None:
             proc.kill()
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
-    done_before = len(list(ck.glob("part-*.parquet")))
+    # A part counts once its record is written (a part without one is recomputed).
+    done_before = len(list(ck.glob("part-*.json")))
     assert 1 <= done_before < a["n"] // a["chunk_size"], "the sweep was not killed in the middle"
 
     kw = dict(n=a["n"], seed=a["seed"], x0=oism.Ball(MU), gamma=oism.RandomSines(Q), T=a["T"], progress=False)

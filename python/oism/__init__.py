@@ -16,6 +16,7 @@ from __future__ import annotations
 from . import _oism
 from ._errors import (
     AssumptionError,
+    CheckpointWarning,
     ConfigError,
     DesignError,
     DivergenceError,
@@ -72,6 +73,7 @@ __all__ = [
     "DesignError",
     "DivergenceError",
     "ConfigError",
+    "CheckpointWarning",
     "sweep",
     "replay",
     "Ball",

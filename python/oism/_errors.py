@@ -18,6 +18,7 @@ __all__ = [
     "DesignError",
     "DivergenceError",
     "ConfigError",
+    "CheckpointWarning",
 ]
 
 
@@ -138,3 +139,9 @@ class ConfigError(OismError, ValueError):
         if not message:
             message = ": ".join(part for part in (path, key, problem) if part)
         super().__init__(message, key=key, path=path, problem=problem)
+
+
+class CheckpointWarning(UserWarning):
+    """A sweep checkpoint part failed its checks on resume (checksum, identity, contents, or
+    its writer was interrupted before recording it); its runs are recomputed. The message names
+    the part and what is wrong with it."""

@@ -43,6 +43,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
+from . import _files
 from ._errors import AssumptionError, ConfigError, InvalidValueError, OismError, ShapeError
 
 if sys.version_info >= (3, 11):
@@ -250,9 +251,11 @@ def load(path: Union[str, Path]) -> RunConfig:
     except Exception as e:  # an os.PathLike whose __fspath__ raises
         raise ConfigError(path=None, problem=f"the path cannot be read: {e!r}") from e
     try:
-        text = path.read_text(encoding="utf-8")
+        text = _files.read_bytes(path).decode("utf-8")
     except OSError as e:
         raise ConfigError(path=str(path), problem=f"cannot read the file ({e.strerror or e})") from None
+    except _files.FileRefused as e:
+        raise ConfigError(path=str(path), problem=f"cannot read the file: {e}") from None
     except UnicodeDecodeError as e:
         raise ConfigError(path=str(path), problem=f"not a UTF-8 text file ({e.reason})") from None
     return loads(text, path=path)
@@ -266,6 +269,8 @@ def loads(text: str, path: Optional[Union[str, Path]] = None) -> RunConfig:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
+        raise ConfigError(path=str(p) if p else None, problem=f"invalid TOML: {e}") from None
+    except ValueError as e:  # e.g. an integer literal of more than 4300 digits (int's own limit)
         raise ConfigError(path=str(p) if p else None, problem=f"invalid TOML: {e}") from None
     return from_dict(data, path=p)
 
@@ -309,7 +314,10 @@ class _Checker:
     def number(self, value: Any, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(key, f"expected a number, got {_describe(value)}")
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # an integer literal beyond the float range
+            raise self.fail(key, f"must be finite, got {_describe(value)}") from None
         if not math.isfinite(v):
             raise self.fail(key, f"must be finite, got {v}")
         if positive and not v > 0:
@@ -321,6 +329,8 @@ class _Checker:
     def integer(self, value: Any, key: str, *, minimum: Optional[int] = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(key, f"expected an integer, got {_describe(value)}")
+        if abs(value) >= 2**64:  # would not fit the Rust side's 64-bit integers
+            raise self.fail(key, f"must be < 2**64, got {_describe(value)}")
         if minimum is not None and value < minimum:
             raise self.fail(key, f"must be >= {minimum}, got {value}")
         return int(value)
@@ -380,6 +390,9 @@ def _describe(value: Any) -> str:
         return f"a boolean ({str(value).lower()})"
     if isinstance(value, str):
         return f"a string ({value!r})"
+    if isinstance(value, int) and abs(value) >= 10**20:
+        # (repr of a huge int is long, and raises beyond 4300 digits)
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
     if isinstance(value, (int, float)):
         return f"a number ({value!r})"
     if isinstance(value, list):

@@ -21,16 +21,33 @@ Backends
     oism[dask]``); each worker runs its chunk with rayon over its machine's cores.
 
 Checkpoint
-    ``checkpoint="runs.parquet"`` is a directory: ``_meta.json`` (the sweep's parameters and a
-    hash of the controller) and one ``part-<first_run_id>.parquet`` per finished chunk, each
-    written atomically (temporary file, then :func:`os.replace`). Rerunning the same call after
-    an interruption runs only the missing runs; a call with other parameters is refused. Needs
-    pyarrow (``pip install oism[pandas]``). One process at a time per checkpoint.
+    ``checkpoint="runs.parquet"`` is a directory: ``_meta.json`` (the sweep's identity: its
+    parameters and the SHA-256 of the controller's JSON), ``_lock``, and per finished chunk a
+    ``part-<first_run_id>.parquet`` with its record ``part-<first_run_id>.json`` (the part's
+    SHA-256 and size, its run_ids and the SHA-256 of the sweep's identity). Each file is written
+    atomically (temporary file, fsync, :func:`os.replace`), the record after its part, so a
+    part without a record is one whose writer was interrupted. Rerunning the same call after an
+    interruption runs only the missing runs; a call with other parameters is refused. Needs
+    pyarrow (``pip install oism[pandas]``).
+
+    On resume every part is checked: its record, its checksum, its sweep identity, that it
+    reads as parquet, has the columns of this controller and exactly the run_ids of its record.
+    A part that fails is never used: it is renamed ``*.bad`` (kept for inspection; an
+    unrecorded part of an interrupted writer is deleted), a :class:`oism.CheckpointWarning`
+    says which part and why, and its runs are computed again. A ``_meta.json`` that cannot be
+    read is an :class:`oism.InvalidValueError` named ``checkpoint``.
+
+    One writer at a time: ``_lock`` is locked (``flock``, exclusive, non-blocking) for the
+    whole call and holds the writer's pid and host; a second sweep on the same directory, in
+    this process or another, is refused with an :class:`oism.InvalidValueError` naming the
+    holder. The kernel releases the lock when its process ends, even by ``kill -9``, so a
+    ``_lock`` file left behind is never stale: the next sweep simply takes it.
 """
 
 from __future__ import annotations
 
 import hashlib
+import errno
 import importlib
 import json
 import math
@@ -38,7 +55,9 @@ import operator
 import os
 import pickle
 import re
+import socket
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Optional, Sequence, Union
@@ -46,17 +65,25 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Optional, Sequenc
 import numpy as np
 import numpy.typing as npt
 
-from . import _oism
-from ._errors import InvalidValueError
+from . import _files, _oism
+from ._errors import CheckpointWarning, InvalidValueError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
 
 __all__ = ["Ball", "RandomSines", "SweepResult", "SweepSummary", "WorstCase", "sweep", "replay"]
 
 #: Largest chunk (runs per ``sweep_runs`` call / Dask task).
 MAX_CHUNK = 256
-#: Version of the checkpoint layout (``_meta.json["format"]``).
-CHECKPOINT_FORMAT = 1
+#: Version of the checkpoint layout (``_meta.json["format"]``; 2: checksummed parts and a lock).
+CHECKPOINT_FORMAT = 2
+#: Largest sweep (runs): its bookkeeping alone takes some GB beyond it.
+MAX_RUNS = 10**8
 
 _META = "_meta.json"
+_LOCK = "_lock"
 _PART_RE = re.compile(r"^part-(\d+)\.parquet$")
 _FIXED_HEAD = ("run_id", "seed", "max_abs_s", "settled_error")
 _FIXED_TAIL = ("worst_cost", "diverged")
@@ -69,10 +96,22 @@ Columns = dict[str, npt.NDArray[Any]]
 # Scenario distributions
 
 
+def _shown(value: Any) -> str:
+    if isinstance(value, int) and abs(value) >= 10**20:
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
+    r = repr(value)
+    return r if len(r) <= 80 else r[:77] + "..."
+
+
 def _real(value: Any, name: str, owner: str) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidValueError(f"{owner}: {name} must be a real number, got {value!r}", name=name)
-    return float(value)
+        raise InvalidValueError(f"{owner}: {name} must be a real number, got {_shown(value)}", name=name)
+    try:
+        return float(value)
+    except OverflowError:
+        raise InvalidValueError(
+            f"{owner}: {name} must be finite, got {_shown(value)} (beyond the float range)", name=name
+        ) from None
 
 
 def _integer(value: Any, name: str, owner: str) -> int:
@@ -81,7 +120,21 @@ def _integer(value: Any, name: str, owner: str) -> int:
     try:
         return operator.index(value)
     except TypeError:
-        raise InvalidValueError(f"{owner}: {name} must be an integer, got {value!r}", name=name) from None
+        raise InvalidValueError(f"{owner}: {name} must be an integer, got {_shown(value)}", name=name) from None
+    except Exception as e:  # the object's own __index__ raised
+        raise InvalidValueError(f"{owner}: {name}: its __index__ raised {e!r}", name=name) from e
+
+
+def _flag(value: Any, name: str, owner: str) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"`{name}` must be True or False, got {type(value).__name__} ({_shown(value)})")
+    return bool(value)
+
+
+def _controller(ctrl: Any, owner: str) -> _oism.Controller:
+    if not isinstance(ctrl, _oism.Controller):
+        raise TypeError(f"`ctrl` must be an oism.Controller, got {type(ctrl).__name__} ({owner})")
+    return ctrl
 
 
 @dataclass(frozen=True)
@@ -157,7 +210,12 @@ def run_chunk(ctrl: Union[_oism.Controller, bytes], run_ids: Sequence[int], spec
     """The metrics of the runs ``run_ids`` (one ``oism._oism.sweep_runs`` call: rayon over
     the local cores, GIL released). ``ctrl`` may be a :class:`oism.Controller` or its pickle
     (``bytes``). This is the task the Dask backend sends to its workers."""
-    c: _oism.Controller = pickle.loads(ctrl) if isinstance(ctrl, (bytes, bytearray)) else ctrl
+    if isinstance(ctrl, (bytes, bytearray)):
+        try:
+            ctrl = pickle.loads(ctrl)
+        except Exception as e:
+            raise InvalidValueError(f"run_chunk: ctrl is bytes that do not unpickle: {e!r}", name="ctrl") from e
+    c = _controller(ctrl, "run_chunk")
     out = _oism.sweep_runs(c, [int(i) for i in run_ids], **spec)
     return {key: np.asarray(value) for key, value in out.items()}
 
@@ -243,68 +301,265 @@ def _pyarrow() -> tuple[Any, Any]:
     return pa, pq
 
 
-class _Checkpoint:
-    """A directory of parquet part files plus ``_meta.json``."""
+class _BadPart(Exception):
+    """A checkpoint part that fails its checks (the message says why)."""
 
-    def __init__(self, path: Union[str, os.PathLike[str]], meta: dict[str, Any]) -> None:
-        self.path = Path(path)
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _identity_hash(meta: Mapping[str, Any]) -> str:
+    """SHA-256 of a sweep's identity (its ``_meta.json`` without the oism version)."""
+    ident = {k: v for k, v in meta.items() if k != "oism_version"}
+    return _sha256(json.dumps(ident, sort_keys=True).encode())
+
+
+class _Lock:
+    """An exclusive, non-blocking ``flock`` on ``<checkpoint>/_lock`` (released by the kernel if
+    the process dies, so never stale), holding the writer's pid and host for the error of a
+    second writer."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self._acquire(fd)
+        except BaseException:
+            os.close(fd)
+            raise
+        os.ftruncate(fd, 0)
+        stamp = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode())
+        self.fd: Optional[int] = fd
+
+    def _acquire(self, fd: int) -> None:
+        try:
+            if fcntl is not None:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            else:  # pragma: no cover - Windows
+                msvcrt = importlib.import_module("msvcrt")
+                msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        except OSError as e:
+            if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES, errno.EDEADLK):
+                raise InvalidValueError(
+                    f"checkpoint {str(self.path.parent)!r}: cannot lock {self.path.name} "
+                    f"({e.strerror or e}); the file system does not support locks",
+                    name="checkpoint",
+                ) from None
+            try:
+                holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "unknown"
+            except OSError:  # pragma: no cover
+                holder = "unknown"
+            raise InvalidValueError(
+                f"checkpoint {str(self.path.parent)!r} is being written by another sweep ({holder}); "
+                "one writer at a time: wait for it to finish or use another checkpoint path",
+                name="checkpoint",
+            ) from None
+
+    def release(self) -> None:
+        if self.fd is not None:
+            fd, self.fd = self.fd, None
+            os.close(fd)  # closing the descriptor releases the flock
+
+
+class _Checkpoint:
+    """A directory of parquet part files with their records, ``_meta.json`` and ``_lock``
+    (see the module's doc). Holds the lock from creation to :meth:`close`."""
+
+    def __init__(self, path: Union[str, os.PathLike[str]], meta: dict[str, Any], n_plants: int) -> None:
+        try:
+            self.path = Path(os.fspath(path))
+        except TypeError:
+            raise TypeError(
+                f"`checkpoint` must be a str or os.PathLike, got {type(path).__name__}"
+            ) from None
+        except Exception as e:  # an os.PathLike whose __fspath__ raises
+            raise InvalidValueError(f"sweep: checkpoint: its __fspath__ raised {e!r}", name="checkpoint") from e
         self.pa, self.pq = _pyarrow()
+        self.meta = meta
+        self.identity = _identity_hash(meta)
+        self.n_plants = n_plants
+        self.lock: Optional[_Lock] = None
         if self.path.exists() and not self.path.is_dir():
             raise InvalidValueError(
                 f"checkpoint {str(self.path)!r} exists and is not a directory", name="checkpoint"
             )
         meta_path = self.path / _META
-        if meta_path.exists():
-            old = json.loads(meta_path.read_text())
-            diff = {
-                k: (old.get(k), meta[k])
-                for k in meta
-                if k != "oism_version" and old.get(k) != meta[k]
-            }
-            if diff:
-                lines = ", ".join(f"{k}: checkpoint has {a!r}, this call {b!r}" for k, (a, b) in diff.items())
-                raise InvalidValueError(
-                    f"checkpoint {str(self.path)!r} belongs to a sweep with other parameters "
-                    f"({lines}); use another checkpoint path or delete it",
-                    name="checkpoint",
-                )
-        else:
-            if self.path.is_dir() and any(self.path.iterdir()):
+        try:
+            if not meta_path.exists() and self.path.is_dir() and any(
+                p.name != _LOCK for p in self.path.iterdir()
+            ):
                 raise InvalidValueError(
                     f"checkpoint {str(self.path)!r} is a non-empty directory without {_META}; "
                     "refusing to write into it",
                     name="checkpoint",
                 )
             self.path.mkdir(parents=True, exist_ok=True)
-            self._atomic_write(meta_path, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True)))
-        # Temporary files left by a killed writer.
-        for stale in self.path.glob(".*.tmp*"):
-            try:
-                stale.unlink()
-            except OSError:  # pragma: no cover
-                pass
+            self.lock = _Lock(self.path / _LOCK)
+        except OSError as e:
+            raise InvalidValueError(
+                f"checkpoint {str(self.path)!r} cannot be used: {e.strerror or e}", name="checkpoint"
+            ) from None
+        try:
+            self._open_meta(meta_path)
+            # Temporary files left by a killed writer.
+            for stale in self.path.glob(".*.tmp*"):
+                try:
+                    stale.unlink()
+                except OSError:  # pragma: no cover
+                    pass
+        except BaseException:
+            self.close()
+            raise
 
-    @staticmethod
-    def _atomic_write(dest: Path, write: Callable[[Path], Any]) -> None:
+    def close(self) -> None:
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
+
+    def _open_meta(self, meta_path: Path) -> None:
+        meta = self.meta
+        if not meta_path.exists():
+            self._atomic_write(meta_path, json.dumps(meta, indent=2, sort_keys=True).encode())
+            return
+        try:
+            old = json.loads(_files.read_bytes(meta_path).decode("utf-8"))
+        except (OSError, _files.FileRefused, UnicodeDecodeError, ValueError) as e:
+            raise InvalidValueError(
+                f"checkpoint {str(self.path)!r}: its {_META} cannot be read ({type(e).__name__}: {e}); "
+                "the checkpoint is damaged: delete it or use another checkpoint path",
+                name="checkpoint",
+            ) from None
+        if not isinstance(old, dict):
+            raise InvalidValueError(
+                f"checkpoint {str(self.path)!r}: its {_META} is not a JSON object; the checkpoint is "
+                "damaged: delete it or use another checkpoint path",
+                name="checkpoint",
+            )
+        if old.get("format") != meta["format"]:
+            raise InvalidValueError(
+                f"checkpoint {str(self.path)!r} has layout format {old.get('format')!r}, this oism "
+                f"writes format {meta['format']} (checksummed parts); finish it with the oism "
+                "that wrote it, or delete it",
+                name="checkpoint",
+            )
+        diff = {k: (old.get(k), meta[k]) for k in meta if k != "oism_version" and old.get(k) != meta[k]}
+        if diff:
+            lines = ", ".join(f"{k}: checkpoint has {a!r}, this call {b!r}" for k, (a, b) in diff.items())
+            raise InvalidValueError(
+                f"checkpoint {str(self.path)!r} belongs to a sweep with other parameters "
+                f"({lines}); use another checkpoint path or delete it",
+                name="checkpoint",
+            )
+
+    def _atomic_write(self, dest: Path, data: bytes) -> None:
         tmp = dest.with_name(f".{dest.name}.tmp{os.getpid()}")
         try:
-            write(tmp)
-            with open(tmp, "rb") as f:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, dest)
         finally:
             if tmp.exists():
                 tmp.unlink()
+        try:  # the rename itself durable (POSIX)
+            dfd = os.open(self.path, os.O_RDONLY)
+        except OSError:  # pragma: no cover - e.g. Windows
+            return
+        try:
+            os.fsync(dfd)
+        except OSError:  # pragma: no cover
+            pass
+        finally:
+            os.close(dfd)
 
     def parts(self) -> list[Path]:
         found = [(int(m.group(1)), p) for p in self.path.iterdir() if (m := _PART_RE.match(p.name))]
         return [p for _, p in sorted(found)]
 
-    def read(self) -> Optional[Columns]:
+    @staticmethod
+    def record_of(part: Path) -> Path:
+        return part.with_suffix(".json")
+
+    def _check_part(self, part: Path, n: int) -> Columns:
+        """The columns of a part that passes every check, else :class:`_BadPart`."""
+        try:
+            raw = _files.read_bytes(self.record_of(part))
+        except FileNotFoundError:
+            raise _BadPart("it has no record (its writer was interrupted before recording it)") from None
+        except (OSError, _files.FileRefused) as e:
+            raise _BadPart(f"its record cannot be read ({e})") from None
+        try:
+            rec = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as e:
+            raise _BadPart(f"its record is not valid JSON ({type(e).__name__}: {e})") from None
+        if not isinstance(rec, dict) or not isinstance(rec.get("run_ids"), list):
+            raise _BadPart("its record is not a part record")
+        if rec.get("sweep") != self.identity:
+            raise _BadPart("it belongs to another sweep (its record's sweep identity differs)")
+        try:
+            data = _files.read_bytes(part)
+        except (OSError, _files.FileRefused) as e:
+            raise _BadPart(f"it cannot be read ({e})") from None
+        if len(data) != rec.get("bytes") or _sha256(data) != rec.get("sha256"):
+            raise _BadPart(
+                f"its checksum does not match its record ({len(data)} bytes, sha256 "
+                f"{_sha256(data)[:16]}..., recorded {rec.get('bytes')} bytes, "
+                f"{str(rec.get('sha256'))[:16]}...): the file was changed or damaged"
+            )
+        try:
+            table = self.pq.read_table(self.pa.BufferReader(data))
+            got = (table.schema.metadata or {}).get(b"oism.sweep", b"").decode("ascii", "replace")
+            cols = _normalise({name: table.column(name).to_numpy() for name in table.column_names})
+        except Exception as e:  # pyarrow's ArrowInvalid, a missing column, a bad type
+            raise _BadPart(f"it does not read as a part ({type(e).__name__}: {e})") from None
+        if got != self.identity:
+            raise _BadPart("it belongs to another sweep (its parquet metadata's sweep identity differs)")
+        if len(_cost_keys(cols)) != self.n_plants:
+            raise _BadPart(f"it has {len(_cost_keys(cols))} cost columns, the controller has {self.n_plants} plants")
+        sizes = {v.shape for v in cols.values()}
+        ids = cols["run_id"]
+        if len(sizes) != 1 or ids.tolist() != rec["run_ids"]:
+            raise _BadPart("its run_ids are not those of its record")
+        if ids.size == 0 or ids.min() < 0 or ids.max() >= n or np.any(np.diff(ids) <= 0):
+            raise _BadPart(f"its run_ids are not increasing ids in [0, {n})")
+        return cols
+
+    def _set_aside(self, part: Path, why: str, interrupted: bool) -> None:
+        record = self.record_of(part)
+        if interrupted:
+            action = "deleted"
+            for p in (part, record):
+                p.unlink(missing_ok=True)
+        else:
+            action = f"renamed {part.name}.bad"
+            os.replace(part, part.with_name(part.name + ".bad"))
+            if record.exists():
+                os.replace(record, record.with_name(record.name + ".bad"))
+        warnings.warn(
+            f"checkpoint {str(self.path)!r}: part {part.name} is not used: {why}; {action}, its "
+            "runs are computed again",
+            CheckpointWarning,
+            stacklevel=4,
+        )
+
+    def read(self, n: int) -> Optional[Columns]:
+        """The columns of the parts that pass their checks (the others are set aside with a
+        :class:`oism.CheckpointWarning`)."""
         parts = []
+        names = set()
         for p in self.parts():
-            table = self.pq.read_table(p)
-            parts.append(_normalise({name: table.column(name).to_numpy() for name in table.column_names}))
+            names.add(self.record_of(p).name)
+            try:
+                parts.append(self._check_part(p, n))
+            except _BadPart as e:
+                self._set_aside(p, str(e), interrupted=not self.record_of(p).exists())
+        # Records without a part (the part was deleted): stale.
+        for rec in self.path.glob("part-*.json"):
+            if rec.name not in names:
+                rec.unlink(missing_ok=True)
         if not parts:
             return None
         cols = _concat(parts)
@@ -317,9 +572,24 @@ class _Checkpoint:
         return cols
 
     def write(self, cols: Columns) -> None:
+        """Writes a part, then its record (both atomically)."""
         first = int(cols["run_id"][0])
         table = self.pa.table({k: cols[k] for k in _order(cols)})
-        self._atomic_write(self.path / f"part-{first:010d}.parquet", lambda p: self.pq.write_table(table, p))
+        table = table.replace_schema_metadata({"oism.sweep": self.identity})
+        sink = self.pa.BufferOutputStream()
+        self.pq.write_table(table, sink)
+        data = sink.getvalue().to_pybytes()
+        part = self.path / f"part-{first:010d}.parquet"
+        record = {
+            "format": CHECKPOINT_FORMAT,
+            "part": part.name,
+            "bytes": len(data),
+            "sha256": _sha256(data),
+            "run_ids": [int(i) for i in cols["run_id"]],
+            "sweep": self.identity,
+        }
+        self._atomic_write(part, data)
+        self._atomic_write(self.record_of(part), json.dumps(record).encode())
 
 
 # --------------------------------------------------------------------------------------------
@@ -628,9 +898,10 @@ def sweep(
     the module's doc). ``progress``: a tqdm bar if tqdm is installed and there is more than one
     chunk. ``chunk_size``: runs per Rust call / Dask task (default: at most 256).
     """
+    ctrl = _controller(ctrl, "sweep")
     n = _integer(n, "n", "sweep")
-    if n < 1:
-        raise InvalidValueError(f"sweep: n must be >= 1, got {n}", name="n")
+    if not (1 <= n <= MAX_RUNS):
+        raise InvalidValueError(f"sweep: n must be in [1, {MAX_RUNS}] (MAX_RUNS), got {_shown(n)}", name="n")
     seed = _integer(seed, "seed", "sweep")
     if not (0 <= seed < 2**64):
         raise InvalidValueError(f"sweep: seed must be in [0, 2**64), got {seed}", name="seed")
@@ -640,7 +911,8 @@ def sweep(
         raise InvalidValueError(f"sweep: gamma must be an oism.RandomSines, got {gamma!r}", name="gamma")
     T = _optional_positive(T, "T")
     settle_time = _optional_positive(settle_time, "settle_time", allow_zero=True)
-    if backend not in ("local", "dask"):
+    progress = _flag(progress, "progress", "sweep")
+    if not isinstance(backend, str) or backend not in ("local", "dask"):
         raise InvalidValueError(f"sweep: backend must be 'local' or 'dask', got {backend!r}", name="backend")
     if backend == "local" and client is not None:
         raise InvalidValueError("sweep: client is only used with backend='dask'", name="client")
@@ -667,17 +939,25 @@ def sweep(
         "oism_version": getattr(_oism, "__version__", "?"),
     }
 
-    ckpt = _Checkpoint(checkpoint, meta) if checkpoint is not None else None
+    ckpt = _Checkpoint(checkpoint, meta, ctrl.N) if checkpoint is not None else None
+    try:
+        return _sweep(ctrl, n, seed, x0, gamma, T, settle_time, backend, client, ckpt, progress,
+                      chunk_size, spec, chash, start)
+    finally:
+        if ckpt is not None:
+            ckpt.close()
+
+
+def _sweep(
+    ctrl: _oism.Controller, n: int, seed: int, x0: Ball, gamma: RandomSines, T: Optional[float],
+    settle_time: Optional[float], backend: str, client: Any, ckpt: Optional[_Checkpoint],
+    progress: bool, chunk_size: Optional[int], spec: Mapping[str, Any], chash: str, start: float,
+) -> SweepResult:
     parts: list[Columns] = []
     done = _empty_ids()
     if ckpt is not None:
-        prev = ckpt.read()
+        prev = ckpt.read(n)
         if prev is not None:
-            bad = (prev["run_id"] < 0) | (prev["run_id"] >= n)
-            if np.any(bad):
-                raise InvalidValueError(
-                    f"checkpoint {str(ckpt.path)!r} holds run_ids outside [0, {n})", name="checkpoint"
-                )
             parts.append(prev)
             done = prev["run_id"]
     missing = np.setdiff1d(np.arange(n, dtype=np.int64), done, assume_unique=True)
@@ -726,7 +1006,7 @@ def sweep(
         settle_time=settle_time,
         controller_hash=chash,
         backend=backend,
-        checkpoint=None if checkpoint is None else os.fspath(checkpoint),
+        checkpoint=None if ckpt is None else str(ckpt.path),
         elapsed=time.perf_counter() - start,
         computed=int(missing.size),
     )
@@ -738,6 +1018,7 @@ def replay(
     """The full trajectory (an ``oism.Trajectory``) of run ``run_id`` of the sweep ``res``,
     recorded every ``record_every`` samples: the same scenario and the same numbers as the
     sweep's row. ``ctrl`` must be the controller of the sweep."""
+    ctrl = _controller(ctrl, "replay")
     if not isinstance(res, SweepResult):
         raise InvalidValueError(f"replay: res must be a SweepResult, got {type(res).__name__}", name="res")
     run_id = _integer(run_id, "run_id", "replay")
