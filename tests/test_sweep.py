@@ -428,6 +428,193 @@ def test_checkpoint_refuses_other_parameters(ctrl: Any, tmp_path: Path) -> None:
         _run(ctrl, n=8, checkpoint=tmp_path / "dir")
 
 
+# Checkpoints that cannot lie (issue 13): every damaged, foreign or unrecorded part is detected,
+# set aside with a CheckpointWarning and recomputed; the results equal an uninterrupted run.
+
+
+def _damage_cases(ctrl: Any, tmp_path: Path) -> list[tuple[str, Any, str]]:
+    """(label, damage(checkpoint dir), expected words of the warning)."""
+    other = tmp_path / "other-seed"
+    _run(ctrl, n=12, seed=99, checkpoint=other, chunk_size=4)
+    part = "part-0000000004.parquet"
+    record = "part-0000000004.json"
+
+    def flip(ck: Path) -> None:
+        data = bytearray((ck / part).read_bytes())
+        data[len(data) // 2] ^= 0x01
+        (ck / part).write_bytes(bytes(data))
+
+    def truncate(ck: Path) -> None:
+        data = (ck / part).read_bytes()
+        (ck / part).write_bytes(data[: len(data) // 2])
+
+    def copy_part(ck: Path) -> None:
+        (ck / part).write_bytes((other / part).read_bytes())
+
+    def copy_both(ck: Path) -> None:
+        copy_part(ck)
+        (ck / record).write_bytes((other / record).read_bytes())
+
+    def set_bytes(name: str, data: bytes) -> Any:
+        return lambda ck: (ck / name).write_bytes(data)
+
+    def drop_record(ck: Path) -> None:
+        (ck / record).unlink()
+
+    def rewrite_record(ck: Path) -> None:
+        # A record "fixed" to the damaged part's checksum: the parquet identity still differs.
+        copy_part(ck)
+        rec = json.loads((ck / record).read_text())
+        data = (ck / part).read_bytes()
+        import hashlib
+
+        rec.update(bytes=len(data), sha256=hashlib.sha256(data).hexdigest())
+        (ck / record).write_text(json.dumps(rec))
+
+    return [
+        ("one flipped byte", flip, "checksum does not match"),
+        ("truncated", truncate, "checksum does not match"),
+        ("empty", set_bytes(part, b""), "checksum does not match"),
+        ("garbage", set_bytes(part, b"PAR1 not parquet at all PAR1"), "checksum does not match"),
+        ("a same-named part of another seed", copy_part, "checksum does not match"),
+        ("a same-named part and record of another seed", copy_both, "another sweep"),
+        ("a record forged to the foreign part", rewrite_record, "another sweep"),
+        ("a garbage record", set_bytes(record, b"\xff\xfe{"), "record is not valid JSON"),
+        ("a truncated record", set_bytes(record, b'{"run_ids": [4, 5'), "record is not valid JSON"),
+        ("no record (interrupted writer)", drop_record, "no record"),
+    ]
+
+
+def test_damaged_parts_are_detected_and_recomputed(ctrl: Any, tmp_path: Path, count_runs: list[int]) -> None:
+    pytest.importorskip("pyarrow")
+    ref = _run(ctrl, n=12, chunk_size=4)
+    for i, (label, damage, words) in enumerate(_damage_cases(ctrl, tmp_path)):
+        ck = tmp_path / f"ck{i}"
+        _run(ctrl, n=12, checkpoint=ck, chunk_size=4)
+        damage(ck)
+        count_runs.clear()
+        with pytest.warns(oism.CheckpointWarning, match=words) as rec:
+            resumed = _run(ctrl, n=12, checkpoint=ck, chunk_size=4)
+        assert len(rec) == 1 and "part-0000000004.parquet" in str(rec[0].message), label
+        assert resumed.computed == 4 and count_runs == [4], label
+        assert_same_columns(resumed.columns, ref.columns)
+        # Set aside (kept as *.bad unless it was an unrecorded part), then whole again.
+        bad = sorted(p.name for p in ck.glob("*.bad"))
+        if "no record" in label:
+            assert bad == [], label
+        else:
+            assert "part-0000000004.parquet.bad" in bad, label
+        count_runs.clear()
+        with warnings_as_errors():
+            again = _run(ctrl, n=12, checkpoint=ck, chunk_size=4)
+        assert again.computed == 0 and count_runs == []
+        assert_same_columns(again.columns, ref.columns)
+
+
+def warnings_as_errors() -> Any:
+    import warnings
+
+    class _Ctx:
+        def __enter__(self) -> None:
+            self.c = warnings.catch_warnings()
+            self.c.__enter__()
+            warnings.simplefilter("error", oism.CheckpointWarning)
+
+        def __exit__(self, *a: Any) -> None:
+            self.c.__exit__(*a)
+
+    return _Ctx()
+
+
+@pytest.mark.parametrize(
+    "content", [b"", b'{"format": 2, "n": 1', b"\xff\xfe\x00\x01binary", b"[1, 2]", b"null"]
+)
+def test_a_damaged_meta_is_a_named_error(ctrl: Any, tmp_path: Path, content: bytes) -> None:
+    pytest.importorskip("pyarrow")
+    ck = tmp_path / "ck"
+    _run(ctrl, n=4, checkpoint=ck)
+    (ck / "_meta.json").write_bytes(content)
+    with pytest.raises(oism.InvalidValueError, match="_meta.json") as e:
+        _run(ctrl, n=4, checkpoint=ck)
+    assert e.value.name == "checkpoint"
+
+
+def test_a_format_1_checkpoint_is_refused(ctrl: Any, tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow")
+    ck = tmp_path / "ck"
+    _run(ctrl, n=4, checkpoint=ck)
+    meta = json.loads((ck / "_meta.json").read_text())
+    meta["format"] = 1
+    (ck / "_meta.json").write_text(json.dumps(meta))
+    with pytest.raises(oism.InvalidValueError, match="layout format 1") as e:
+        _run(ctrl, n=4, checkpoint=ck)
+    assert e.value.name == "checkpoint"
+
+
+def test_checkpoint_paths_that_are_not_regular(ctrl: Any, tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow")
+    ck = tmp_path / "ck"
+    _run(ctrl, n=4, checkpoint=ck)
+    (ck / "_meta.json").unlink()
+    os.mkfifo(ck / "_meta.json")  # a FIFO would block a plain open() forever
+    with pytest.raises(oism.InvalidValueError, match="not a regular file"):
+        _run(ctrl, n=4, checkpoint=ck)
+
+
+def test_a_second_writer_is_refused(ctrl: Any, tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow")
+    ck = tmp_path / "ck"
+    meta_args = dict(n=4, seed=11, x0=oism.Ball(MU), gamma=oism.RandomSines(Q), T=T)
+    _run(ctrl, n=4, checkpoint=ck)
+    # In this process: a writer holding the checkpoint (as a sweep does for its whole call).
+    holder = sweep_mod._Checkpoint(ck, json.loads((ck / "_meta.json").read_text()), ctrl.N)
+    try:
+        with pytest.raises(oism.InvalidValueError, match=f"being written by another sweep \\(pid {os.getpid()}") as e:
+            oism.sweep(ctrl, checkpoint=ck, progress=False, **meta_args)
+        assert e.value.name == "checkpoint"
+    finally:
+        holder.close()
+    # Released: the next writer gets it.
+    assert oism.sweep(ctrl, checkpoint=ck, progress=False, **meta_args).computed == 0
+
+
+def test_concurrent_writers_and_a_stale_lock(tmp_path: Path) -> None:
+    """A second process on a checkpoint being written is refused; once the first is killed
+    (its lock file left behind), the checkpoint resumes to the uninterrupted results."""
+    pytest.importorskip("pyarrow")
+    ex = oism.examples.paper()
+    ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-4, q=Q, mu=MU)
+    (tmp_path / "ctrl.json").write_text(ctrl.to_json())
+    a = _KILL_ARGS
+    ck = tmp_path / "runs.parquet"
+    script = tmp_path / "writer.py"
+    script.write_text(_SUBPROCESS_CHECKPOINT.format(mu=MU, q=Q, **a))
+    cmd = [sys.executable, str(script), str(tmp_path / "ctrl.json"), str(ck)]
+    env = dict(os.environ, RAYON_NUM_THREADS="1")
+    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(ck.glob("part-*.json")):
+            assert first.poll() is None, first.communicate()
+            assert time.monotonic() < deadline, "no part after 120 s"
+            time.sleep(0.002)
+        second = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+        assert first.poll() is None, "the first writer finished before the second started"
+        assert second.returncode == 1 and "InvalidValueError" in second.stderr
+        assert f"being written by another sweep (pid {first.pid}" in second.stderr
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=30)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert (ck / "_lock").exists() and f"pid {first.pid}" in (ck / "_lock").read_text()
+    kw = dict(n=a["n"], seed=a["seed"], x0=oism.Ball(MU), gamma=oism.RandomSines(Q), T=a["T"], progress=False)
+    resumed = oism.sweep(ctrl, checkpoint=ck, chunk_size=a["chunk_size"], **kw)
+    assert 0 < resumed.computed < a["n"]
+    assert_same_columns(resumed.columns, oism.sweep(ctrl, **kw).columns)
+
+
 # A sweep slow enough to be killed in the middle: 40 chunks of 4 runs of 10 000 samples (dt =
 # 1e-4, T = 1), on one thread in the subprocess (~1 s), on all of them for the resumption.
 _KILL_ARGS = dict(n=160, seed=5, T=1.0, chunk_size=4)
