@@ -480,6 +480,118 @@ def test_file_system_failures_are_invalid_value_errors_named_path(world: dict[st
     assert cfg.value.path and "cannot read" in str(cfg.value)
 
 
+def _special_files(tmp_path: Path) -> list[Path]:
+    """Paths that are not regular files, or too big: a device that never ends, a FIFO without
+    a writer (a plain open blocks forever), a directory, a sparse file over the cap."""
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.json"
+    with open(big, "wb") as f:
+        f.truncate(_oism.MAX_FILE_BYTES + 1)
+    return [Path("/dev/zero"), fifo, tmp_path, big]
+
+
+def test_special_and_oversized_files_are_refused_at_once(tmp_path: Path) -> None:
+    """Issue 13: regular files of at most MAX_FILE_BYTES only, a named error before reading."""
+    assert oism.MAX_FILE_BYTES == _oism.MAX_FILE_BYTES == 256 * 2**20
+    for path in _special_files(tmp_path):
+        with pytest.raises(oism.InvalidValueError) as info:
+            oism.Controller.load(path)
+        assert info.value.name == "path" and "cannot read" in str(info.value) and str(path) in str(info.value)
+        assert "not a regular file" in str(info.value) or "MAX_FILE_BYTES" in str(info.value)
+        with pytest.raises(oism.ConfigError) as cfg:
+            config.load(path)
+        assert cfg.value.path == str(path) and "cannot read" in str(cfg.value)
+
+
+def test_a_changed_controller_document_fails_its_checksum(world: dict[str, Any], tmp_path: Path) -> None:
+    text = world["json"]
+    doc = json.loads(text)
+    assert doc["version"] == 2 and doc["checksum"].startswith("fnv1a64:")
+    # Re-formatted by another JSON tool (indent, key order): the same content, still loads.
+    same = json.dumps(dict(reversed(list(doc.items()))), indent=4)
+    assert oism.Controller.from_json(same).to_json() == text
+    # One changed value, anywhere, is refused with the file's path.
+    caught = 0
+    for path, value in list(_mutations(doc))[::7]:
+        if path[:1] == ("checksum",):
+            continue
+        changed = _set(doc, path, value)
+        if changed == doc:
+            continue
+        p = tmp_path / "changed.json"
+        p.write_text(json.dumps(changed))
+        with pytest.raises(oism.InvalidValueError) as info:
+            oism.Controller.load(p)
+        assert info.value.name in ("checksum", "json", "format", "version"), (path, value, info.value)
+        assert str(p) in str(info.value)
+        caught += 1
+    assert caught > 20
+    # A version-2 document without a checksum is refused; an older (version-1) one loads.
+    del doc["checksum"]
+    with pytest.raises(oism.InvalidValueError, match="is missing") as info:
+        oism.Controller.from_json(json.dumps(doc))
+    assert info.value.name == "checksum"
+    doc["version"] = 1
+    assert oism.Controller.from_json(json.dumps(doc)).to_json() == text  # saved again as v2
+
+
+@pytest.mark.parametrize(
+    "field, change",
+    [
+        ("costs.g[0]", lambda c: c.__setitem__("g", [[[1.0]], *c["g"][1:]])),
+        ("costs.q[1]", lambda c: c["q"].__setitem__(1, [[1.0, 0.0, 0.0]] * 3)),
+        ("costs.q", lambda c: c.__setitem__("q", c["q"][:1])),
+        ("costs.g", lambda c: c.__setitem__("g", c["g"] * 2)),
+        ("costs.r", lambda c: c.__setitem__("r", [[1.0, 0.0], [0.0, 1.0]])),
+        ("costs.designed", lambda c: c.__setitem__("designed", c["designed"][:1])),
+    ],
+)
+def test_inconsistent_costs_are_refused_at_load(world: dict[str, Any], tmp_path: Path, field: str, change: Any) -> None:
+    """Issue 8: costs.q / costs.g / costs.r / costs.designed checked against the plants."""
+    doc = json.loads(world["json"])
+    del doc["checksum"]
+    doc["version"] = 1
+    change(doc["costs"])
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(oism.ShapeError) as info:
+        oism.Controller.load(p)
+    assert info.value.name == field and str(p) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "line, key",
+    [
+        ("T = 1" + "0" * 400, "design.T"),
+        ("T = -1" + "0" * 400, "design.T"),
+        ("grid = 1" + "0" * 30, "design.grid"),
+        ("max_iterations = " + "9" * 25, "design.max_iterations"),
+    ],
+)
+def test_integer_literals_beyond_range_are_config_errors(line: str, key: str, tmp_path: Path) -> None:
+    """Issue 13 item 5: not OverflowError; ``oism run`` exits 2 with one line."""
+    text = (Path(__file__).parents[1] / "examples" / "paper.toml").read_text()
+    lines = text.splitlines()
+    start = lines.index(next(x for x in lines if x.startswith("[design]")))
+    name = line.split(" ")[0]
+    body = [x for x in lines[start + 1 :] if not x.startswith(name + " ")]
+    lines = lines[: start + 1] + [line] + body
+    p = tmp_path / "big.toml"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(oism.ConfigError) as info:
+        config.load(p)
+    assert info.value.key == key
+    from oism import cli
+
+    assert cli.main(["run", str(p), "--out", str(tmp_path / "out")]) == 2
+
+
+def test_a_toml_integer_over_4300_digits_is_a_config_error() -> None:
+    with pytest.raises(oism.ConfigError, match="invalid TOML"):
+        config.loads("[design]\nT = 1" + "0" * 5000)
+
+
 def _mutations(doc: Any, path: tuple[Any, ...] = ()) -> Iterator[tuple[tuple[Any, ...], Any]]:
     """(path, replacement) for every leaf of a JSON document, with junk replacements."""
     if isinstance(doc, dict):
@@ -517,6 +629,10 @@ def test_mutated_controller_documents_are_named_errors(world: dict[str, Any]) ->
     (a harmless change) or raises an oism error; the loaded controller then runs or raises an
     oism error."""
     doc = json.loads(world["json"])
+    # Without its checksum (a version-1 document) so that the field checks are reached; with
+    # it, every mutation is refused (test_a_changed_controller_document_fails_its_checksum).
+    del doc["checksum"]
+    doc["version"] = 1
     out = Outcome()
     loaded = 0
     for path, value in _mutations(doc):

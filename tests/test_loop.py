@@ -447,7 +447,7 @@ def test_save_load_round_trip(ctrl: oism.Controller, x0_off: np.ndarray, tmp_pat
     path = tmp_path / "ctrl.json"
     ctrl.save(path)
     doc = json.loads(path.read_text())
-    assert doc["format"] == "oism-controller" and doc["version"] == 1
+    assert doc["format"] == "oism-controller" and doc["version"] == 2 and doc["checksum"].startswith("fnv1a64:")
     assert doc["q_bound"] == 1.0 and doc["mu"] == 1.5 and doc["x_tilde0"] is None
     assert doc["costs"]["designed_value"] == ctrl.designed_value
     back = oism.Controller.load(str(path))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -147,7 +148,14 @@ def _find_windows(node):  # type: ignore[no-untyped-def]
 def test_hostile_windows_in_a_saved_controller_are_named_errors(ctrl: oism.Controller) -> None:
     import json
 
-    doc = json.loads(ctrl.to_json())
+    def unsealed() -> Any:
+        # Without its checksum (a version-1 document), so that the field checks are reached.
+        doc = json.loads(ctrl.to_json())
+        del doc["checksum"]
+        doc["version"] = 1
+        return doc
+
+    doc = unsealed()
     assert _find_windows(doc), "the saved controller carries its windows"
     for change in (
         {"window": 10**12, "spacing": 1},       # would allocate 1e12 points
@@ -156,12 +164,12 @@ def test_hostile_windows_in_a_saved_controller_are_named_errors(ctrl: oism.Contr
         {"residual_tol": -1.0},
         {"floor": float("nan")},
     ):
-        bad = json.loads(ctrl.to_json())
+        bad = unsealed()
         wins = _find_windows(bad)
         wins[-1].update(change)
         with pytest.raises(oism.InvalidValueError):
             oism.Controller.from_json(json.dumps(bad))
-    bad = json.loads(ctrl.to_json())
+    bad = unsealed()
     wins = _find_windows(bad)
     wins.reverse()  # not lengthening
     with pytest.raises(oism.InvalidValueError):

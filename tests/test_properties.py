@@ -547,6 +547,9 @@ def test_saved_controller_documents(loop_world: dict[str, Any], pick: int, junk:
     RAN.add("json")
     text = loop_world["ctrls"][1].to_json()
     doc = json.loads(text)
+    # Unsealed (no checksum, version 1), so that the field checks are reached.
+    del doc["checksum"]
+    doc["version"] = 1
     leaves = _leaves(doc)[1:]
     path = leaves[pick % len(leaves)]
     cur = doc

@@ -43,6 +43,7 @@ from ._oism import (
     simulate,
 )
 from . import examples, studies
+from ._files import MAX_FILE_BYTES
 from .sweep import Ball, RandomSines, SweepResult, replay, sweep
 
 __version__: str = _oism.__version__
@@ -74,6 +75,7 @@ __all__ = [
     "DivergenceError",
     "ConfigError",
     "CheckpointWarning",
+    "MAX_FILE_BYTES",
     "sweep",
     "replay",
     "Ball",

@@ -15,6 +15,7 @@ _Profile = Union[float, dict[str, Any]]
 
 __all__ = [
     "__version__",
+    "MAX_FILE_BYTES",
     "Plant",
     "MultiPlant",
     "MinMaxDesign",
@@ -38,6 +39,8 @@ __all__ = [
 ]
 
 __version__: str
+#: The largest file oism reads (controller documents, configurations, checkpoint parts): 256 MiB.
+MAX_FILE_BYTES: int
 
 @final
 class Plant:
