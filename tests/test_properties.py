@@ -575,6 +575,74 @@ def test_saved_controller_documents(loop_world: dict[str, Any], pick: int, junk:
     _finite([tr.t, tr.x], "trajectory")
 
 
+@settings(
+    max_examples=300, derandomize=True, database=None, deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+@given(where=st.floats(0.0, 1.0, exclude_max=True), byte=st.integers(0, 255))
+def test_sealed_documents_with_one_changed_byte(loop_world: dict[str, Any], where: float, byte: int) -> None:
+    """Issue 13 item 8: one byte of a saved controller replaced — an oism error, or (a digit past
+    a double's precision, a space) a document with the very same content."""
+    RAN.add("json")
+    text = loop_world["ctrls"][1].to_json()
+    raw = bytearray(text.encode())
+    i = int(where * len(raw))
+    if raw[i] == byte:
+        return
+    raw[i] = byte
+    CALLS["either"] += 1
+    try:
+        changed = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return
+    try:
+        c = oism.Controller.from_json(changed)
+    except oism.OismError as e:
+        assert str(e)
+        return
+    assert json.loads(changed) == json.loads(text), f"byte {i} changed to {byte} and the document loaded"
+    assert c.to_json() == text
+
+
+_BIG_INT = st.one_of(st.integers(20, 1000).map(lambda k: 10**k), st.integers(20, 1000).map(lambda k: -(10**k)))
+
+
+@settings(
+    max_examples=300, derandomize=True, database=None, deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+@given(pick=st.integers(0, 10**6), value=_BIG_INT)
+def test_config_numbers_beyond_range(pick: int, value: int) -> None:
+    """Issue 13 item 5: an integer beyond the float (or 64-bit) range in any numeric key of a
+    configuration is a ConfigError naming a key (or, if the key takes it, a configuration)."""
+    RAN.add("json")
+    from pathlib import Path
+
+    from oism import config
+
+    text = (Path(__file__).parents[1] / "examples" / "paper.toml").read_text()
+    data = config.tomllib.loads(text)
+    leaves = [p for p in _leaves(data) if isinstance(_get(data, p), (int, float)) and not isinstance(_get(data, p), bool)]
+    path = leaves[pick % len(leaves)]
+    cur = data
+    for k in path[:-1]:
+        cur = cur[k]
+    cur[path[-1]] = value
+    CALLS["either"] += 1
+    try:
+        config.from_dict(data)
+    except oism.ConfigError as e:
+        assert str(e) and e.key
+    except oism.OismError as e:  # a check of the design or controller itself
+        assert str(e)
+
+
+def _get(doc: Any, path: tuple[Any, ...]) -> Any:
+    for k in path:
+        doc = doc[k]
+    return doc
+
+
 # --- sweeps ------------------------------------------------------------------------------------------
 
 
@@ -607,6 +675,50 @@ def test_sweeps(loop_world: dict[str, Any], ids: list[int], seed: int, mu: float
     ]:
         bad(oism.InvalidValueError, name, oism._oism.sweep_runs, ctrl, ids, **_with(spec, **change))
     bad(oism.InvalidValueError, "run_ids[0]", oism._oism.sweep_runs, ctrl, [-1], **spec)
+
+
+@settings(
+    max_examples=40, derandomize=True, database=None, deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+@given(
+    part=st.integers(0, 2), where=st.floats(0.0, 1.0, exclude_max=True), xor=st.integers(1, 255),
+    cut=st.booleans(),
+)
+def test_checkpoint_parts_with_a_damaged_byte(
+    loop_world: dict[str, Any], part: int, where: float, xor: int, cut: bool
+) -> None:
+    """Issue 13 item 6: any one byte of a part changed (or the part cut there) is detected, set
+    aside with a CheckpointWarning and recomputed; the results equal an uninterrupted run."""
+    pytest.importorskip("pyarrow")
+    import tempfile
+    import warnings
+    from pathlib import Path
+
+    RAN.add("sweeps")
+    ctrl = loop_world["ctrls"][1]
+    kw = dict(n=6, seed=3, x0=oism.Ball(0.5), gamma=oism.RandomSines(0.5), T=5 * ctrl.dt, progress=False, chunk_size=2)
+    ref = oism.sweep(ctrl, **kw)
+    with tempfile.TemporaryDirectory() as d:
+        ck = Path(d) / "ck"
+        oism.sweep(ctrl, checkpoint=ck, **kw)
+        p = ck / f"part-{2 * part:010d}.parquet"
+        raw = bytearray(p.read_bytes())
+        i = int(where * len(raw))
+        if cut:
+            raw = raw[:i]
+        else:
+            raw[i] ^= xor
+        p.write_bytes(bytes(raw))
+        CALLS["either"] += 1
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = oism.sweep(ctrl, checkpoint=ck, **kw)
+        said = [w for w in caught if issubclass(w.category, oism.CheckpointWarning)]
+        assert len(said) == 1 and p.name in str(said[0].message)
+        assert res.computed == 2
+        for k in ref.columns:
+            np.testing.assert_array_equal(res.columns[k], ref.columns[k], err_msg=k)
 
 
 # --- the count -------------------------------------------------------------------------------------

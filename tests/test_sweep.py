@@ -128,6 +128,33 @@ def test_sweep_argument_errors(ctrl: Any, kw: dict[str, Any], name: str) -> None
 # The table and its determinism
 
 
+def test_sweep_sizes_and_types_are_checked_first(ctrl: Any) -> None:
+    """Issue 13: named errors before any work (no numpy "Maximum allowed size exceeded", no
+    OverflowError, no ambiguous truth value, no UnpicklingError)."""
+    for n in (10**20, 10**30, sweep_mod.MAX_RUNS + 1):
+        with pytest.raises(oism.InvalidValueError, match="MAX_RUNS") as e:
+            _run(ctrl, n=n)
+        assert e.value.name == "n"
+    with pytest.raises(oism.InvalidValueError, match="beyond the float range") as e:
+        oism.Ball(10**400)
+    assert e.value.name == "mu"
+    with pytest.raises(TypeError, match="progress"):
+        _run(ctrl, n=2, progress=np.array([True, False]))
+    with pytest.raises(TypeError, match="ctrl"):
+        _run(b"not a controller", n=2)
+    with pytest.raises(oism.InvalidValueError) as e:
+        sweep_mod.run_chunk(b"not a pickle", [0], {})
+    assert e.value.name == "ctrl"
+
+    class Index:
+        def __index__(self) -> int:
+            raise RuntimeError("no index")
+
+    with pytest.raises(oism.InvalidValueError, match="__index__") as e:
+        _run(ctrl, n=Index())
+    assert e.value.name == "n" and isinstance(e.value.__cause__, RuntimeError)
+
+
 def test_metrics_table(ctrl: Any) -> None:
     res = _run(ctrl, n=20)
     df = res.metrics
