@@ -474,7 +474,15 @@ def _gamma_spec(ck: _Checker, raw: Optional[Dict[str, Any]], m: int, n: int) -> 
 def _norm_amp(a: Union[float, Sequence[float]], m: int) -> float:
     if isinstance(a, (int, float)):
         return abs(float(a)) * math.sqrt(m)
-    return float(np.linalg.norm(np.asarray(a, dtype=float)))
+    return _norm(a)
+
+
+def _norm(a: Any) -> float:
+    """The 2-norm, scaled so that entries near the float range give inf (then refused) without
+    numpy's overflow warning."""
+    v = np.abs(np.asarray(a, dtype=float))
+    top = float(v.max()) if v.size else 0.0
+    return 0.0 if top == 0.0 else top * float(np.linalg.norm(v / top))
 
 
 def gamma_bound(spec: Mapping[str, Any], m: int) -> float:
@@ -622,7 +630,7 @@ def from_dict(data: Mapping[str, Any], path: Optional[Union[str, Path]] = None) 
     for pl in plants:
         offsets.append(offsets[-1] + pl.n)
     xs = x0 if x0_true is None else x0_true
-    worst = max(float(np.linalg.norm(xs[offsets[a] : offsets[a + 1]])) for a in range(len(plants)))
+    worst = max(_norm(xs[offsets[a] : offsets[a + 1]]) for a in range(len(plants)))
     if worst > mu * (1 + 1e-12):
         which = "simulation.x0" if x0_true is not None else "design.x0"
         raise ck.fail(
