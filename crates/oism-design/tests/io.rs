@@ -134,7 +134,8 @@ fn saved_documents_carry_a_checksum_that_is_checked() {
 fn costs_that_disagree_with_the_plants_are_refused_at_load() {
     let text = saved().to_json().unwrap();
     let base: Value = serde_json::from_str(&text).unwrap();
-    let cases: Vec<(&str, Box<dyn Fn(&mut Value)>)> = vec![
+    type Change = Box<dyn Fn(&mut Value)>;
+    let cases: Vec<(&str, Change)> = vec![
         (
             "costs.g[0]",
             Box::new(|d| d["costs"]["g"][0] = serde_json::json!([[1.0]])),
