@@ -146,6 +146,10 @@ def test_sweep_sizes_and_types_are_checked_first(ctrl: Any) -> None:
         sweep_mod.run_chunk(b"not a pickle", [0], {})
     assert e.value.name == "ctrl"
 
+    with pytest.raises(oism.InvalidValueError, match="cannot be used") as e:
+        _run(ctrl, n=2, checkpoint="a\0b")
+    assert e.value.name == "checkpoint"
+
     class Index:
         def __index__(self) -> int:
             raise RuntimeError("no index")

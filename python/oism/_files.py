@@ -44,7 +44,11 @@ def _check(st: os.stat_result) -> None:
 def read_bytes(path: Union[str, os.PathLike[str]]) -> bytes:
     """The bytes of a regular file of at most :data:`MAX_FILE_BYTES`. Raises
     :class:`FileRefused` or the ``OSError`` of the file system."""
-    _check(os.stat(path))
+    try:
+        st = os.stat(path)
+    except ValueError as e:  # an embedded NUL byte
+        raise FileRefused(f"not a valid path ({e})") from None
+    _check(st)
     # O_NONBLOCK: should the path have become a FIFO since the stat, the open does not block
     # (the fstat below then refuses it).
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))

@@ -381,12 +381,12 @@ class _Checkpoint:
         self.identity = _identity_hash(meta)
         self.n_plants = n_plants
         self.lock: Optional[_Lock] = None
-        if self.path.exists() and not self.path.is_dir():
-            raise InvalidValueError(
-                f"checkpoint {str(self.path)!r} exists and is not a directory", name="checkpoint"
-            )
         meta_path = self.path / _META
         try:
+            if self.path.exists() and not self.path.is_dir():
+                raise InvalidValueError(
+                    f"checkpoint {str(self.path)!r} exists and is not a directory", name="checkpoint"
+                )
             if not meta_path.exists() and self.path.is_dir() and any(
                 p.name != _LOCK for p in self.path.iterdir()
             ):
@@ -397,9 +397,12 @@ class _Checkpoint:
                 )
             self.path.mkdir(parents=True, exist_ok=True)
             self.lock = _Lock(self.path / _LOCK)
-        except OSError as e:
+        except InvalidValueError:
+            raise
+        except (OSError, ValueError) as e:  # ValueError: an embedded NUL byte
             raise InvalidValueError(
-                f"checkpoint {str(self.path)!r} cannot be used: {e.strerror or e}", name="checkpoint"
+                f"checkpoint {str(self.path)!r} cannot be used: {getattr(e, 'strerror', None) or e}",
+                name="checkpoint",
             ) from None
         try:
             self._open_meta(meta_path)

@@ -400,7 +400,10 @@ pub fn write_text(path: impl AsRef<Path>, text: &str) -> Result<()> {
         .file_name()
         .ok_or_else(|| fail("not a file name".into()))?
         .to_string_lossy();
-    let tmp = p.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    // Unique per process and call (two threads saving the same path do not share one).
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = p.with_file_name(format!(".{name}.tmp{}-{k}", std::process::id()));
     let written = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(text.as_bytes())?;
