@@ -898,7 +898,9 @@ def sweep(
     estimation error starts (default half the horizon). ``backend`` is ``"local"`` (rayon over
     the local cores) or ``"dask"`` (``client``, a ``dask.distributed.Client``, default the
     current one). ``checkpoint``: a directory to store finished chunks in and resume from (see
-    the module's doc). ``progress``: a tqdm bar if tqdm is installed and there is more than one
+    the module's doc: parts are checksummed and checked on resume, a bad one is recomputed with
+    an :class:`oism.CheckpointWarning`; one writer at a time, a second one is refused).
+    ``n`` is at most :data:`MAX_RUNS`. ``progress``: a tqdm bar if tqdm is installed and there is more than one
     chunk. ``chunk_size``: runs per Rust call / Dask task (default: at most 256).
     """
     ctrl = _controller(ctrl, "sweep")
