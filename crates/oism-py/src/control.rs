@@ -8,8 +8,8 @@
 //! `"mu"` (the A3 bound the gains were tuned for, or null). The `"gains"` record is read back
 //! by `PyController::from_json` so that `ctrl.gains` survives a round trip.
 //!
-//! Files: a path that cannot be read or written (missing, a directory, not UTF-8, no
-//! permission) is an `InvalidValueError` named `path` with the OS reason — not an `OSError` —
+//! Files: a path that cannot be read or written (missing, a directory, a FIFO or device, over
+//! `MAX_FILE_BYTES`, not UTF-8, no permission) is an `InvalidValueError` named `path` with the OS reason — not an `OSError` —
 //! and a file that is not a valid controller document raises the error of what is wrong in
 //! it (`InvalidValueError` named after the bad field, `json` for a syntax error, ...) with the
 //! file's path in the message.
@@ -818,7 +818,8 @@ impl PyController {
         self.write(&path).py_err()
     }
     /// Reads a controller saved by `save` (or by Rust's `oism_design::save`). A file that
-    /// cannot be read (missing, a directory, not UTF-8) is an `InvalidValueError` named `path`
+    /// cannot be read (missing, a directory, a FIFO or device, over `MAX_FILE_BYTES`, not
+    /// UTF-8: `oism_design::io::read_text`) is an `InvalidValueError` named `path`
     /// (not a `FileNotFoundError`); a document that is not a valid controller raises the error
     /// of its bad field (named as in `from_json`) with the path in the message.
     #[staticmethod]
