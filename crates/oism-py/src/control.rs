@@ -1,16 +1,16 @@
 //! `oism.Controller`: the tuned closed-loop controller of a min-max design (spec §2–§5), with its
 //! JSON form (save/load, pickling).
 //!
-//! The JSON is the `oism_design::io` format (`"format": "oism-controller"`, version 2 with its
-//! checksum, which covers the two extra keys too; loadable
+//! The JSON is the `oism_design::io` format (`"format": "oism-controller"`, version 2, loadable
 //! by `cargo run -p oism-design --example run_saved -- file.json`) with two extra top-level keys
 //! that the Rust loader ignores: `"x_tilde0"` (the observer's initial estimate, or null) and
-//! `"mu"` (the A3 bound the gains were tuned for, or null). The `"gains"` record is read back
-//! by `PyController::from_json` so that `ctrl.gains` survives a round trip.
+//! `"mu"` (the A3 bound the gains were tuned for, or null); its checksum covers them too. The
+//! `"gains"` record is read back by `PyController::from_json` so that `ctrl.gains` survives a
+//! round trip.
 //!
 //! Files: a path that cannot be read or written (missing, a directory, a FIFO or device, over
-//! `MAX_FILE_BYTES`, not UTF-8, no permission) is an `InvalidValueError` named `path` with the OS reason — not an `OSError` —
-//! and a file that is not a valid controller document raises the error of what is wrong in
+//! `MAX_FILE_BYTES`, not UTF-8, no permission) is an `InvalidValueError` named `path` with the
+//! reason — not an `OSError` — and a file that is not a valid controller document raises the error of what is wrong in
 //! it (`InvalidValueError` named after the bad field, `json` for a syntax error, ...) with the
 //! file's path in the message.
 #![allow(non_snake_case)]
