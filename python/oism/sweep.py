@@ -348,8 +348,9 @@ class _Lock:
                     name="checkpoint",
                 ) from None
             try:
-                holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "unknown"
-            except OSError:  # pragma: no cover
+                with open(self.path, "rb") as f:
+                    holder = f.read(200).decode("utf-8", "replace").strip() or "unknown"
+            except OSError:  # pragma: no cover - e.g. a locked region on Windows
                 holder = "unknown"
             raise InvalidValueError(
                 f"checkpoint {str(self.path.parent)!r} is being written by another sweep ({holder}); "
