@@ -591,6 +591,9 @@ class _Checkpoint:
             "sha256": _sha256(data),
             "run_ids": [int(i) for i in cols["run_id"]],
             "sweep": self.identity,
+            # For the reader (the identity hash above covers them).
+            "seed": self.meta["seed"],
+            "controller_sha256": self.meta["controller_sha256"],
         }
         self._atomic_write(part, data)
         self._atomic_write(self.record_of(part), json.dumps(record).encode())
