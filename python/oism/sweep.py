@@ -465,6 +465,11 @@ class _Checkpoint:
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, dest)
+        except OSError as e:  # disk full, permissions: what is written so far stays valid
+            raise InvalidValueError(
+                f"checkpoint {str(self.path)!r}: cannot write {dest.name} ({e.strerror or e})",
+                name="checkpoint",
+            ) from None
         finally:
             if tmp.exists():
                 tmp.unlink()
@@ -533,15 +538,22 @@ class _Checkpoint:
 
     def _set_aside(self, part: Path, why: str, interrupted: bool) -> None:
         record = self.record_of(part)
-        if interrupted:
-            action = "deleted"
-            for p in (part, record):
-                p.unlink(missing_ok=True)
-        else:
-            action = f"renamed {part.name}.bad"
-            os.replace(part, part.with_name(part.name + ".bad"))
-            if record.exists():
-                os.replace(record, record.with_name(record.name + ".bad"))
+        try:
+            if interrupted:
+                action = "deleted"
+                for p in (part, record):
+                    p.unlink(missing_ok=True)
+            else:
+                action = f"renamed {part.name}.bad"
+                os.replace(part, part.with_name(part.name + ".bad"))
+                if record.exists():
+                    os.replace(record, record.with_name(record.name + ".bad"))
+        except OSError as e:
+            raise InvalidValueError(
+                f"checkpoint {str(self.path)!r}: part {part.name} is not usable ({why}) and cannot "
+                f"be set aside ({e.strerror or e})",
+                name="checkpoint",
+            ) from None
         warnings.warn(
             f"checkpoint {str(self.path)!r}: part {part.name} is not used: {why}; {action}, its "
             "runs are computed again",
