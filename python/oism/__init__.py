@@ -16,6 +16,7 @@ from __future__ import annotations
 from . import _oism
 from ._errors import (
     AssumptionError,
+    CheckpointWarning,
     ConfigError,
     DesignError,
     DivergenceError,
@@ -42,6 +43,7 @@ from ._oism import (
     simulate,
 )
 from . import examples, studies
+from ._files import MAX_FILE_BYTES
 from .sweep import Ball, RandomSines, SweepResult, replay, sweep
 
 __version__: str = _oism.__version__
@@ -72,6 +74,8 @@ __all__ = [
     "DesignError",
     "DivergenceError",
     "ConfigError",
+    "CheckpointWarning",
+    "MAX_FILE_BYTES",
     "sweep",
     "replay",
     "Ball",

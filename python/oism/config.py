@@ -43,6 +43,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
+from . import _files
 from ._errors import AssumptionError, ConfigError, InvalidValueError, OismError, ShapeError
 
 if sys.version_info >= (3, 11):
@@ -332,9 +333,11 @@ def load(path: Union[str, Path]) -> RunConfig:
     except Exception as e:  # an os.PathLike whose __fspath__ raises
         raise ConfigError(path=None, problem=f"the path cannot be read: {e!r}") from e
     try:
-        text = path.read_text(encoding="utf-8")
+        text = _files.read_bytes(path).decode("utf-8")
     except OSError as e:
         raise ConfigError(path=str(path), problem=f"cannot read the file ({e.strerror or e})") from None
+    except _files.FileRefused as e:
+        raise ConfigError(path=str(path), problem=f"cannot read the file: {e}") from None
     except UnicodeDecodeError as e:
         raise ConfigError(path=str(path), problem=f"not a UTF-8 text file ({e.reason})") from None
     return loads(text, path=path)
@@ -379,6 +382,8 @@ def loads(text: str, path: Optional[Union[str, Path]] = None) -> RunConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(path=str(p) if p else None, problem=f"invalid TOML: {e}") from None
+    except ValueError as e:  # e.g. an integer literal of more than 4300 digits (int's own limit)
+        raise ConfigError(path=str(p) if p else None, problem=f"invalid TOML: {e}") from None
     return from_dict(data, path=p)
 
 
@@ -421,7 +426,10 @@ class _Checker:
     def number(self, value: Any, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(key, f"expected a number, got {_describe(value)}")
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # an integer literal beyond the float range
+            raise self.fail(key, f"must be finite, got {_describe(value)}") from None
         if not math.isfinite(v):
             raise self.fail(key, f"must be finite, got {v}")
         if positive and not v > 0:
@@ -433,6 +441,8 @@ class _Checker:
     def integer(self, value: Any, key: str, *, minimum: Optional[int] = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(key, f"expected an integer, got {_describe(value)}")
+        if abs(value) >= 2**64:  # would not fit the Rust side's 64-bit integers
+            raise self.fail(key, f"must be < 2**64, got {_describe(value)}")
         if minimum is not None and value < minimum:
             raise self.fail(key, f"must be >= {minimum}, got {value}")
         return int(value)
@@ -492,6 +502,9 @@ def _describe(value: Any) -> str:
         return f"a boolean ({str(value).lower()})"
     if isinstance(value, str):
         return f"a string ({value!r})"
+    if isinstance(value, int) and abs(value) >= 10**20:
+        # (repr of a huge int is long, and raises beyond 4300 digits)
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
     if isinstance(value, (int, float)):
         return f"a number ({value!r})"
     if isinstance(value, list):
@@ -573,7 +586,15 @@ def _gamma_spec(ck: _Checker, raw: Optional[Dict[str, Any]], m: int, n: int) -> 
 def _norm_amp(a: Union[float, Sequence[float]], m: int) -> float:
     if isinstance(a, (int, float)):
         return abs(float(a)) * math.sqrt(m)
-    return float(np.linalg.norm(np.asarray(a, dtype=float)))
+    return _norm(a)
+
+
+def _norm(a: Any) -> float:
+    """The 2-norm, scaled so that entries near the float range give inf (then refused) without
+    numpy's overflow warning."""
+    v = np.abs(np.asarray(a, dtype=float))
+    top = float(v.max()) if v.size else 0.0
+    return 0.0 if top == 0.0 else top * float(np.linalg.norm(v / top))
 
 
 def gamma_bound(spec: Mapping[str, Any], m: int) -> float:
@@ -788,7 +809,7 @@ def from_dict(data: Mapping[str, Any], path: Optional[Union[str, Path]] = None) 
     for pl in plants:
         offsets.append(offsets[-1] + pl.n)
     xs = x0 if x0_true is None else x0_true
-    worst = max(float(np.linalg.norm(xs[offsets[a] : offsets[a + 1]])) for a in range(len(plants)))
+    worst = max(_norm(xs[offsets[a] : offsets[a + 1]]) for a in range(len(plants)))
     if worst > mu * (1 + 1e-12):
         which = "simulation.x0" if x0_true is not None else "design.x0"
         raise ck.fail(

@@ -1,15 +1,16 @@
 //! `oism.Controller`: the tuned closed-loop controller of a min-max design (spec §2–§5), with its
 //! JSON form (save/load, pickling).
 //!
-//! The JSON is the `oism_design::io` format (`"format": "oism-controller"`, version 1, loadable
+//! The JSON is the `oism_design::io` format (`"format": "oism-controller"`, version 2, loadable
 //! by `cargo run -p oism-design --example run_saved -- file.json`) with two extra top-level keys
 //! that the Rust loader ignores: `"x_tilde0"` (the observer's initial estimate, or null) and
-//! `"mu"` (the A3 bound the gains were tuned for, or null). The `"gains"` record is read back
-//! by `PyController::from_json` so that `ctrl.gains` survives a round trip.
+//! `"mu"` (the A3 bound the gains were tuned for, or null); its checksum covers them too. The
+//! `"gains"` record is read back by `PyController::from_json` so that `ctrl.gains` survives a
+//! round trip.
 //!
-//! Files: a path that cannot be read or written (missing, a directory, not UTF-8, no
-//! permission) is an `InvalidValueError` named `path` with the OS reason — not an `OSError` —
-//! and a file that is not a valid controller document raises the error of what is wrong in
+//! Files: a path that cannot be read or written (missing, a directory, a FIFO or device, over
+//! `MAX_FILE_BYTES`, not UTF-8, no permission) is an `InvalidValueError` named `path` with the
+//! reason — not an `OSError` — and a file that is not a valid controller document raises the error of what is wrong in
 //! it (`InvalidValueError` named after the bad field, `json` for a syntax error, ...) with the
 //! file's path in the message.
 #![allow(non_snake_case)]
@@ -638,6 +639,7 @@ impl PyController {
                 serde_json::to_value(self.mu).unwrap_or(Value::Null),
             );
         }
+        oism_design::io::seal(&mut v);
         serde_json::to_string_pretty(&v)
             .map_err(|e| Error::value("controller", format!("cannot serialise: {e}")))
     }
@@ -694,9 +696,7 @@ impl PyController {
     }
 
     fn write(&self, path: &PathBuf) -> Result<()> {
-        let s = self.json()?;
-        std::fs::write(path, s)
-            .map_err(|e| Error::value("path", format!("cannot write {}: {e}", path.display())))
+        oism_design::io::write_text(path, &self.json()?)
     }
 }
 
@@ -861,7 +861,7 @@ impl PyController {
         let k = nalgebra::DMatrix::from_row_slice(m, n, &row[..m * n]);
         Ok((mat_to_py(py, &k), vec_to_py(py, &row[m * n..])))
     }
-    /// The JSON document (format `oism-controller` v1, plus `x_tilde0` and `mu`).
+    /// The JSON document (format `oism-controller` v2, plus `x_tilde0` and `mu`, checksummed).
     ///
     /// Returns
     /// -------
@@ -916,7 +916,8 @@ impl PyController {
         self.write(&path).py_err()
     }
     /// Reads a controller saved by `save` (or by Rust's `oism_design::save`). A file that
-    /// cannot be read (missing, a directory, not UTF-8) is an `InvalidValueError` named `path`
+    /// cannot be read (missing, a directory, a FIFO or device, over `MAX_FILE_BYTES`, not
+    /// UTF-8: `oism_design::io::read_text`) is an `InvalidValueError` named `path`
     /// (not a `FileNotFoundError`); a document that is not a valid controller raises the error
     /// of its bad field (named as in `from_json`) with the path in the message.
     ///
@@ -937,9 +938,7 @@ impl PyController {
     #[staticmethod]
     fn load(#[pyo3(from_py_with = args::path)] path: PathBuf) -> PyResult<Self> {
         let shown = path.display().to_string();
-        let s = std::fs::read_to_string(&path)
-            .map_err(|e| Error::value("path", format!("cannot read {shown}: {e}")))
-            .py_err()?;
+        let s = oism_design::io::read_text(&path).py_err()?;
         guarded(|| Self::parse(&s))
             .map_err(|e| in_file(e, &shown))
             .py_err()
