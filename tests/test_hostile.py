@@ -29,6 +29,9 @@ import pytest
 import oism
 from oism import _oism, config, studies
 
+# The deprecated keyword `settle_time` is fuzzed on purpose (it must fail as well as its new name).
+pytestmark = pytest.mark.filterwarnings("ignore:`settle_time` is deprecated:DeprecationWarning")
+
 ALLOWED = (oism.OismError, TypeError)
 
 A = np.array([[0.0, 1.0], [-1.0, -1.0]])

@@ -269,4 +269,21 @@ class ConfigError(OismError, ValueError):
 class CheckpointWarning(UserWarning):
     """A sweep checkpoint part failed its checks on resume (checksum, identity, contents, or
     its writer was interrupted before recording it); its runs are recomputed. The message names
-    the part and what is wrong with it."""
+    the part and what is wrong with it.
+
+    Parameters
+    ----------
+    message : str
+        The part's path and why it was set aside.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("error", oism.CheckpointWarning)
+    ...     try:
+    ...         warnings.warn("part-0.parquet: checksum mismatch", oism.CheckpointWarning)
+    ...     except oism.CheckpointWarning as w:
+    ...         print(w)
+    part-0.parquet: checksum mismatch
+    """
