@@ -104,17 +104,15 @@ impl Controller {
                     format!("width {}", t.width),
                 ));
             }
-            Table::new(t.t0, t.h, t.width, t.values.clone())
-                .map(|_| ())
-                .map_err(|e| match e {
-                    Error::Value { message, .. } => Error::value(name, message),
-                    Error::Shape { expected, got, .. } => Error::Shape {
-                        name: name.into(),
-                        expected,
-                        got,
-                    },
-                    e => e,
-                })
+            t.validated().map(|_| ()).map_err(|e| match e {
+                Error::Value { message, .. } => Error::value(name, message),
+                Error::Shape { expected, got, .. } => Error::Shape {
+                    name: name.into(),
+                    expected,
+                    got,
+                },
+                e => e,
+            })
         };
         check_table("schedule", &config.schedule, m * (n + 1))?;
         check_table("d", &config.d, n)?;
@@ -189,9 +187,20 @@ impl Controller {
             }
             return;
         }
-        // u0 = −(K(t) x + k(t)) with K, k linear between two rows: two dot products per input.
         let (i0, w) = tab.locate(t);
         let (a, b) = (tab.row(i0), tab.row(i0 + 1));
+        if tab.is_hermite() {
+            // Cubic Hermite in t of the rows and their slopes: four dot products per input.
+            let c = crate::schedule::hermite_weights(w, tab.h);
+            let (da, db) = (tab.slope_row(i0), tab.slope_row(i0 + 1));
+            let lin = |r: &[f64], i: usize| num::dot(&r[i * n..(i + 1) * n], x) + r[m * n + i];
+            for i in 0..m {
+                out[i] =
+                    -(c[0] * lin(a, i) + c[1] * lin(b, i) + c[2] * lin(da, i) + c[3] * lin(db, i));
+            }
+            return;
+        }
+        // u0 = −(K(t) x + k(t)) with K, k linear between two rows: two dot products per input.
         for i in 0..m {
             let ua = num::dot(&a[i * n..(i + 1) * n], x) + a[m * n + i];
             let ub = num::dot(&b[i * n..(i + 1) * n], x) + b[m * n + i];

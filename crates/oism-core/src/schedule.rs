@@ -1,5 +1,10 @@
-//! Tables on a uniform time grid, interpolated linearly: the gain schedule `K(t), k(t)` and the
-//! known input `d(t)`. A uniform grid makes a lookup O(1), which the loop needs.
+//! Tables on a uniform time grid: the gain schedule `K(t), k(t)` and the known input `d(t)`. A
+//! uniform grid makes a lookup O(1), which the loop needs.
+//!
+//! Without slopes a table is interpolated linearly (error O(h²)). With the derivative at every
+//! node (`slopes`, for the gain schedule the right-hand sides of the Riccati and shift equations)
+//! it is interpolated by cubic Hermite, error O(h⁴): on the paper's example 10⁴× smaller off-grid
+//! at the design grid (docs/schedule.md).
 use crate::error::{Error, Result};
 use alloc::vec::Vec;
 
@@ -15,6 +20,27 @@ pub struct Table {
     pub width: usize,
     /// Row-major values, `rows * width` long.
     pub values: Vec<f64>,
+    /// d/dt of `values` at the nodes, the same layout (empty: linear interpolation). Optional
+    /// in files, so tables saved before it existed load (and interpolate linearly).
+    #[cfg_attr(
+        feature = "serde",
+        serde(default, skip_serializing_if = "Vec::is_empty")
+    )]
+    pub slopes: Vec<f64>,
+}
+
+/// Cubic Hermite basis at `w ∈ [0, 1]` on a step `h`: the value is
+/// `c0·a + c1·b + d0·a' + d1·b'` for node values a, b and node slopes a', b'.
+#[inline]
+pub fn hermite_weights(w: f64, h: f64) -> [f64; 4] {
+    let w2 = w * w;
+    let w3 = w2 * w;
+    [
+        2.0 * w3 - 3.0 * w2 + 1.0,
+        3.0 * w2 - 2.0 * w3,
+        (w3 - 2.0 * w2 + w) * h,
+        (w3 - w2) * h,
+    ]
 }
 
 impl Table {
@@ -40,7 +66,47 @@ impl Table {
             h,
             width,
             values,
+            slopes: Vec::new(),
         })
+    }
+
+    /// The same table with node slopes (d/dt of each value), interpolated by cubic Hermite.
+    pub fn with_slopes(mut self, slopes: Vec<f64>) -> Result<Self> {
+        if slopes.len() != self.values.len() {
+            return Err(Error::shape(
+                "table.slopes",
+                self.values.len(),
+                slopes.len(),
+            ));
+        }
+        crate::error::check_finite("table.slopes", &slopes)?;
+        self.slopes = slopes;
+        Ok(self)
+    }
+
+    /// A checked copy of a table given as plain data (a file, a struct literal).
+    pub fn validated(&self) -> Result<Self> {
+        let t = Table::new(self.t0, self.h, self.width, self.values.clone())?;
+        if self.slopes.is_empty() {
+            Ok(t)
+        } else {
+            t.with_slopes(self.slopes.clone())
+        }
+    }
+
+    /// Whether the table interpolates by cubic Hermite (it has slopes).
+    #[inline]
+    pub fn is_hermite(&self) -> bool {
+        !self.slopes.is_empty()
+    }
+
+    /// Slopes of row `i` (empty if the table has none).
+    pub fn slope_row(&self, i: usize) -> &[f64] {
+        if self.slopes.is_empty() {
+            &[]
+        } else {
+            &self.slopes[i * self.width..(i + 1) * self.width]
+        }
     }
 
     /// A constant row.
@@ -76,6 +142,10 @@ impl Table {
         }
         let (i, w) = self.locate(t);
         let (a, b) = (self.values[i], self.values[i + 1]);
+        if self.is_hermite() {
+            let c = hermite_weights(w, self.h);
+            return c[0] * a + c[1] * b + c[2] * self.slopes[i] + c[3] * self.slopes[i + 1];
+        }
         a + w * (b - a)
     }
 
@@ -89,6 +159,14 @@ impl Table {
         }
         let (i, w) = self.locate(t);
         let (a, b) = (self.row(i), self.row(i + 1));
+        if self.is_hermite() {
+            let c = hermite_weights(w, self.h);
+            let (da, db) = (self.slope_row(i), self.slope_row(i + 1));
+            for j in 0..self.width {
+                out[j] = c[0] * a[j] + c[1] * b[j] + c[2] * da[j] + c[3] * db[j];
+            }
+            return;
+        }
         for j in 0..self.width {
             out[j] = a[j] + w * (b[j] - a[j]);
         }
@@ -110,5 +188,34 @@ mod tests {
         assert_eq!(o, [0.0, 1.0]);
         t.eval_into(1.0, &mut o);
         assert_eq!(o, [2.0, 5.0]);
+    }
+
+    /// With slopes, a cubic is reproduced exactly between nodes (Hermite is exact to degree 3),
+    /// where linear interpolation is off by O(h²).
+    #[test]
+    fn hermite_is_exact_for_cubics() {
+        let f = |t: f64| 1.0 - 2.0 * t + 0.5 * t * t * t;
+        let df = |t: f64| -2.0 + 1.5 * t * t;
+        let h = 0.25;
+        let nodes: alloc::vec::Vec<f64> = (0..9).map(|i| i as f64 * h).collect();
+        let lin = Table::new(0.0, h, 1, nodes.iter().map(|&t| f(t)).collect()).unwrap();
+        let her = lin
+            .clone()
+            .with_slopes(nodes.iter().map(|&t| df(t)).collect())
+            .unwrap();
+        let (mut e_lin, mut e_her) = (0.0f64, 0.0f64);
+        for k in 0..80 {
+            let t = 0.0137 + k as f64 * 0.025;
+            let mut o = [0.0];
+            her.eval_into(t, &mut o);
+            e_her = e_her
+                .max((o[0] - f(t)).abs())
+                .max((her.eval1(t) - f(t)).abs());
+            e_lin = e_lin.max((lin.eval1(t) - f(t)).abs());
+        }
+        assert!(e_her < 1e-13, "hermite error {e_her}");
+        assert!(e_lin > 1e-3, "linear error {e_lin}");
+        assert!(her.clone().with_slopes(alloc::vec![0.0; 3]).is_err());
+        assert!(her.validated().is_ok());
     }
 }

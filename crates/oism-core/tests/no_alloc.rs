@@ -50,7 +50,11 @@ fn config(
         plants: plants(),
         dt: 1e-5,
         horizon: 10.0,
-        schedule: Table::new(0.0, 0.02, m * (n + 1), sched).unwrap(),
+        // With slopes: the cubic Hermite lookup the designs produce.
+        schedule: Table::new(0.0, 0.02, m * (n + 1), sched.clone())
+            .unwrap()
+            .with_slopes(sched.iter().map(|v| 0.5 * v).collect())
+            .unwrap(),
         d: Table::constant(&d).unwrap(),
         beta: Profile::Exp {
             c0: 1.3,
@@ -136,6 +140,10 @@ fn step_does_not_allocate() {
         100_000,
     );
     run(config(uv(), Coordinates::Paper, 1, false), false, 20_000);
+    // A schedule without slopes (older files): the linear lookup.
+    let mut linear = config(uv(), Coordinates::SlidingCompensated, 2, false);
+    linear.schedule.slopes.clear();
+    run(linear, false, 20_000);
     run(
         config(uv(), Coordinates::SlidingCompensated, 3, true),
         false,

@@ -663,6 +663,7 @@ pub fn minmax_lq_with(
             h: horizon / fine as f64,
             width: n,
             values: v.iter().flat_map(|x| x.iter().cloned()).collect(),
+            slopes: Vec::new(),
         },
         GridInput::Constant(v) => Table::constant(v.as_slice())?,
         GridInput::Zero => Table::constant(&vec![0.0; n])?,

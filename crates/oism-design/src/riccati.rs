@@ -521,25 +521,34 @@ impl LqSchedule {
         (&self.rinv_bt * p, &self.rinv_bt * v)
     }
 
-    /// The gain schedule at the nodes as a [`oism_core::Table`]: each row K (m×n row-major) then k.
+    /// The gain schedule at the nodes as a [`oism_core::Table`]: each row K (m×n row-major) then
+    /// k, with the slopes `K' = R⁻¹B'P'`, `k' = R⁻¹B'p'` from the Riccati and shift equations at
+    /// the node (so the loop interpolates by cubic Hermite, fourth order).
     pub fn gain_table(&self) -> oism_core::Table {
         let m = self.rinv_bt.nrows();
         let n = self.a.nrows();
         let mut vals = Vec::with_capacity(self.t.len() * m * (n + 1));
-        for k in 0..self.t.len() {
-            let kmat = &self.rinv_bt * &self.p_mat[k];
+        let mut slopes = Vec::with_capacity(self.t.len() * m * (n + 1));
+        let push = |out: &mut Vec<f64>, pm: &DMatrix<f64>, pv: &DVector<f64>| {
+            let kmat = &self.rinv_bt * pm;
             for i in 0..m {
                 for j in 0..n {
-                    vals.push(kmat[(i, j)]);
+                    out.push(kmat[(i, j)]);
                 }
             }
-            vals.extend((&self.rinv_bt * &self.p_vec[k]).iter());
+            out.extend((&self.rinv_bt * pv).iter());
+        };
+        for k in 0..self.t.len() {
+            push(&mut vals, &self.p_mat[k], &self.p_vec[k]);
+            let (dp, dv) = self.rhs(k);
+            push(&mut slopes, &dp, &dv);
         }
         oism_core::Table {
             t0: 0.0,
             h: self.h(),
             width: m * (n + 1),
             values: vals,
+            slopes,
         }
     }
 

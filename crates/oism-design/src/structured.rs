@@ -1003,22 +1003,50 @@ impl Sweep {
         }
     }
 
-    /// The gain schedule on `fine` uniform steps over [0, T] (rows `K` row-major, then `k`).
+    /// `dK/dt` and `dk/dt` at any t in [0, T], from the same step polynomials (in `σ = t_end − t`,
+    /// so `d/dt = −d/dσ`).
+    pub fn gain_slope_into(&self, t: f64, kout: &mut [f64], vout: &mut [f64]) {
+        let (n, m) = (self.n, self.m);
+        let s = self.seg_at(t);
+        let sig = (s.t_end - t).clamp(0.0, s.h);
+        kout.iter_mut().for_each(|v| *v = 0.0);
+        vout.iter_mut().for_each(|v| *v = 0.0);
+        for j in (1..=s.order).rev() {
+            let c = -(j as f64);
+            let wj = &s.kw[j * n * m..(j + 1) * n * m];
+            for r in 0..n {
+                for l in 0..m {
+                    kout[l * n + r] = kout[l * n + r] * sig + c * wj[l * n + r];
+                }
+            }
+            for l in 0..m {
+                vout[l] = vout[l] * sig + c * s.kv[j * m + l];
+            }
+        }
+    }
+
+    /// The gain schedule on `fine` uniform steps over [0, T] (rows `K` row-major, then `k`),
+    /// with its slopes (cubic Hermite in the loop).
     pub fn gain_table(&self, horizon: f64, fine: usize) -> Table {
         let (n, m) = (self.n, self.m);
         let w = m * (n + 1);
         let mut vals = vec![0.0; (fine + 1) * w];
+        let mut slopes = vec![0.0; (fine + 1) * w];
         let h = horizon / fine as f64;
         for k in 0..=fine {
             let row = &mut vals[k * w..(k + 1) * w];
             let (kp, vp) = row.split_at_mut(m * n);
             self.gain_into(k as f64 * h, kp, vp);
+            let row = &mut slopes[k * w..(k + 1) * w];
+            let (kp, vp) = row.split_at_mut(m * n);
+            self.gain_slope_into(k as f64 * h, kp, vp);
         }
         Table {
             t0: 0.0,
             h,
             width: w,
             values: vals,
+            slopes,
         }
     }
 

@@ -1,0 +1,155 @@
+//! The gain schedule's interpolation (docs/schedule.md): cubic Hermite with the Riccati and shift
+//! equations' right-hand sides as node slopes, against linear interpolation of the same nodes.
+use oism_core::{Controller, Profile, Table};
+use oism_design::minmax::grid_input;
+use oism_design::riccati::solve_lq;
+use oism_design::simulate::{simulate_with, Gamma, SimOptions};
+use oism_design::tuning::{Bound, ControllerSpec};
+use oism_design::{examples, minmax_lq, CostWeights, MinMaxDesign, SavedController};
+
+fn design() -> MinMaxDesign {
+    minmax_lq(
+        &examples::paper_system(),
+        &examples::paper_x0(),
+        examples::PAPER_T,
+        &Default::default(),
+    )
+    .unwrap()
+}
+
+fn linear(t: &Table) -> Table {
+    let mut t = t.clone();
+    t.slopes.clear();
+    t
+}
+
+/// The same Riccati problem at λ* on `k` steps (its nodes are exact to rounding).
+fn reference(des: &MinMaxDesign, k: usize) -> Table {
+    let sys = &des.system;
+    let lam = &des.weights;
+    solve_lq(
+        &sys.a,
+        &sys.b,
+        &sys.weighted_q(lam),
+        &sys.r,
+        des.horizon,
+        &sys.weighted_g(lam),
+        grid_input(sys, des.horizon, k).unwrap(),
+        Some(k),
+    )
+    .unwrap()
+    .gain_table()
+}
+
+/// Max over the grid's midpoints of |K(t) − K_ref(t)| / max|K| (and the same for k): measured
+/// on P1 1.3e-5 linear, 4.9e-10 cubic Hermite (docs/schedule.md).
+#[test]
+fn off_grid_error_at_midpoints_is_fourth_order() {
+    let des = design();
+    let tab = &des.schedule;
+    assert!(tab.is_hermite(), "the design's schedule carries slopes");
+    let steps = tab.rows() - 1;
+    let rf = reference(&des, 2 * steps);
+    let scale = tab.values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let err = |t: &Table| {
+        let mut out = vec![0.0; t.width];
+        let mut e = 0.0f64;
+        for i in 0..steps {
+            t.eval_into((i as f64 + 0.5) * t.h, &mut out);
+            for (a, b) in out.iter().zip(rf.row(2 * i + 1)) {
+                e = e.max((a - b).abs());
+            }
+        }
+        e / scale
+    };
+    let (lin, her) = (err(&linear(tab)), err(tab));
+    assert!(
+        lin > 1e-7,
+        "linear off-grid error {lin:.2e} (the test would not see a change)"
+    );
+    assert!(her * 10.0 <= lin, "Hermite {her:.2e} vs linear {lin:.2e}");
+    assert!(her <= 1e-8, "Hermite off-grid error {her:.2e}");
+    // Nodes are reproduced exactly by both.
+    let mut out = vec![0.0; tab.width];
+    tab.eval_into(7.0 * tab.h, &mut out);
+    assert_eq!(out.as_slice(), tab.row(7));
+}
+
+/// The schedule's own part of the achieved costs (full state, γ = 0, β = 0: a sampled LQ loop),
+/// against a run at the same dt whose schedule is on an 8× finer grid: measured on P1 4.8e-7
+/// linear, 7e-13 cubic Hermite, at every dt.
+#[test]
+fn cost_floor_of_the_schedule_drops() {
+    let des = design();
+    let dt = 1e-3;
+    let run = |sched: &Table| {
+        let (ctrl, _) = ControllerSpec::new(Bound::Constant(1.0), 1.5, dt)
+            .from_design(&des)
+            .unwrap();
+        let mut cfg = ctrl.config().clone();
+        cfg.schedule = sched.clone();
+        cfg.beta = Profile::Constant(0.0);
+        cfg.beta_fallback = None;
+        let o = SimOptions {
+            costs: Some(CostWeights::from_system(&des.system, Some(&des))),
+            full_state: true,
+            record_every: 1 << 30,
+            ..Default::default()
+        };
+        let ctrl = Controller::new(cfg).unwrap();
+        simulate_with(&ctrl, des.x0.as_slice(), &Gamma::Zero, &o)
+            .unwrap()
+            .summary
+            .costs
+            .unwrap()
+    };
+    let rf = run(&reference(&des, 8 * (des.schedule.rows() - 1)));
+    let part = |sched: &Table| {
+        run(sched)
+            .iter()
+            .zip(&rf)
+            .zip(&des.costs)
+            .map(|((a, b), c)| ((a - b) / c).abs())
+            .fold(0.0f64, f64::max)
+    };
+    let (lin, her) = (part(&linear(&des.schedule)), part(&des.schedule));
+    assert!(lin > 1e-8, "linear part {lin:.2e}");
+    assert!(
+        her * 10.0 <= lin,
+        "Hermite part {her:.2e} vs linear {lin:.2e}"
+    );
+}
+
+/// A saved controller without `slopes` (written before they existed) loads and interpolates
+/// linearly; one with them round-trips.
+#[test]
+fn tables_without_slopes_still_load() {
+    let des = design();
+    let (ctrl, gains) = ControllerSpec::new(Bound::Constant(1.0), 1.5, 1e-3)
+        .from_design(&des)
+        .unwrap();
+    let saved = SavedController::new(&ctrl, None, None, None, Some(&gains));
+    let json = saved.to_json().unwrap();
+    assert!(json.contains("\"slopes\""));
+    let back = SavedController::from_json(&json).unwrap();
+    assert_eq!(back.controller.schedule, ctrl.config().schedule);
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["controller"]["schedule"]
+        .as_object_mut()
+        .unwrap()
+        .remove("slopes");
+    let old = SavedController::from_json(&v.to_string()).unwrap();
+    assert!(!old.controller.schedule.is_hermite());
+    assert_eq!(
+        old.controller.schedule.values,
+        ctrl.config().schedule.values
+    );
+    assert!(Controller::new(old.controller).is_ok());
+    // Slopes of the wrong length are a shape error, not a panic in the loop.
+    let mut bad = ctrl.config().clone();
+    bad.schedule.slopes.pop();
+    assert!(matches!(
+        Controller::new(bad),
+        Err(oism_core::Error::Shape { .. })
+    ));
+}
