@@ -27,5 +27,6 @@ pub use error::{Error, Result};
 pub use gains::Profile;
 pub use model::{PlantBlocks, StackedPlant};
 pub use observer::{Coordinates, Injection, Observer, ObserverConfig, ObserverState};
+pub use oism::Switching;
 pub use r#loop::{Controller, ControllerConfig, State, DEFAULT_DIVERGENCE_LIMIT};
 pub use schedule::Table;

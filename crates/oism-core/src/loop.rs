@@ -11,7 +11,8 @@
 //! 1. `V = [y − C x̃; v̄^1; …; v̄^l]`, `x̂ = x̃ + H⁺ V` (in sliding-compensated coordinates
 //!    `y − C B s` replaces y and `x̂ = ẑ + B s`, see [`crate::observer`]);
 //! 2. `u0 = −(K(t) x̂ + k(t))` from the schedule table (interpolated, never a matrix per sample);
-//! 3. `s = G y + σ`, `u1 = −β(t) unit(s)`, `u = u0 + u1`;
+//! 3. `s = G y + σ`, `u1 = −β(t) unit(s)` (or its boundary layer, [`oism::Switching`]),
+//!    `u = u0 + u1`;
 //! 4. explicit Euler updates of σ, x̃, the hierarchy and the filters.
 //!
 //! (s is computed before step 1 because the sliding-compensated observer needs it; it does not
@@ -61,6 +62,9 @@ pub struct ControllerConfig {
     pub beta_fallback: Option<Profile>,
     /// The observer.
     pub observer: ObserverConfig,
+    /// The law of u1 (default, and in older files: the paper's `−β unit(s)`).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub switching: oism::Switching,
     /// Divergence threshold on the norms of x̂, σ and u.
     #[cfg_attr(feature = "serde", serde(default = "default_limit"))]
     pub divergence_limit: f64,
@@ -120,6 +124,7 @@ impl Controller {
         if let Some(b) = &config.beta_fallback {
             b.validate("beta_fallback")?;
         }
+        config.switching.validate()?;
         let observer = Observer::new(config.observer.clone(), &plant, config.dt)?;
         if config.divergence_limit.is_nan() || config.divergence_limit <= 0.0 {
             return Err(Error::value(
@@ -335,7 +340,13 @@ impl Controller {
             Some(b) if st.obs.fallback() => b.eval(t),
             _ => self.config.beta.eval(t),
         };
-        oism::u1(st.beta, &st.s, &mut st.u1);
+        oism::u1_law(
+            &self.config.switching,
+            st.beta,
+            self.config.dt,
+            &st.s,
+            &mut st.u1,
+        );
         for i in 0..self.m() {
             st.u[i] = st.u0[i] + st.u1[i];
         }

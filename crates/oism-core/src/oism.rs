@@ -4,7 +4,7 @@
 //! ```text
 //! s  = G y + σ,                         σ(0) = −G y(0)   ⇒ s(0) = 0 exactly
 //! σ' = −G C (A x̂ + d) − u0              (explicit Euler at the sample time)
-//! u1 = −β(t) unit(s)
+//! u1 = −β(t) unit(s)                    (or a boundary layer, see [`Switching`])
 //! ```
 //!
 //! With the Euler update of σ and a zero-order hold on u, γ and d, `s' = G C A (x − x̂_k) + u1_k + γ`
@@ -50,10 +50,73 @@ pub fn sliding_variable(
     }
 }
 
+/// How u1 acts on s.
+///
+/// The paper's `u1 = −β unit(s)` switches every sample once sliding: its effort `½∫u1'Ru1 ≈
+/// ½β²T` and its total variation ≈ 2β/dt per second do not shrink with dt. The boundary layer
+/// `u1 = −β s / max(|s|, φ)`, `φ = width·β(t)·dt`, is the same law outside the layer and linear
+/// inside it; with `width = 1` the sampled loop is dead-beat there (`s_{k+1} = dt·(γ_k +
+/// GCA e_k)`), so u1 follows −γ one sample late, |s| stays below β·dt and u1 is continuous.
+/// docs/sliding.md has the figures.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum Switching {
+    /// `u1 = −β unit(s)` (the paper; the default of older controller files).
+    #[default]
+    Unit,
+    /// `u1 = −β s / max(|s|, φ)` with `φ = width·β(t)·dt`, `width > 0`.
+    BoundaryLayer {
+        /// φ in units of β(t)·dt (1: dead-beat inside the layer; < 0.5 is unstable there).
+        width: f64,
+    },
+}
+
+impl Switching {
+    /// Checks the parameters.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        match self {
+            Switching::Unit => Ok(()),
+            Switching::BoundaryLayer { width } => {
+                if width.is_finite() && *width >= 0.5 {
+                    Ok(())
+                } else {
+                    Err(crate::error::Error::value(
+                        "switching.width",
+                        alloc::format!(
+                            "boundary-layer width {width} (in units of β·dt) must be finite and >= 0.5 (below, the sampled layer is unstable)"
+                        ),
+                    ))
+                }
+            }
+        }
+    }
+}
+
 /// `u1 = −β unit(s)`.
 #[inline]
 pub fn u1(beta: f64, s: &DVector<f64>, u1: &mut DVector<f64>) {
     num::unit_into(s.as_slice(), -beta, u1.as_mut_slice());
+}
+
+/// u1 by the given law at sample time `dt`.
+#[inline]
+pub fn u1_law(law: &Switching, beta: f64, dt: f64, s: &DVector<f64>, out: &mut DVector<f64>) {
+    match law {
+        Switching::Unit => u1(beta, s, out),
+        Switching::BoundaryLayer { width } => {
+            let phi = width * beta * dt;
+            let ns = num::norm(s.as_slice());
+            if ns > phi || phi <= 0.0 {
+                u1(beta, s, out);
+            } else {
+                let f = -beta / phi;
+                for (o, v) in out.iter_mut().zip(s.iter()) {
+                    *o = f * v;
+                }
+            }
+        }
+    }
 }
 
 /// One explicit Euler step `σ += dt·(−G C (A x̂ + d) − u0)`, where `gc_ax_d` = `G C (A x̂ + d)`

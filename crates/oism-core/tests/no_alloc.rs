@@ -70,6 +70,7 @@ fn config(
             coordinates,
             lag_compensation: lag,
         },
+        switching: oism_core::Switching::default(),
         divergence_limit: 1e12,
     }
 }
@@ -140,6 +141,10 @@ fn step_does_not_allocate() {
         100_000,
     );
     run(config(uv(), Coordinates::Paper, 1, false), false, 20_000);
+    // The boundary-layer u1.
+    let mut layer = config(uv(), Coordinates::SlidingCompensated, 2, false);
+    layer.switching = oism_core::Switching::BoundaryLayer { width: 1.0 };
+    run(layer, false, 20_000);
     // A schedule without slopes (older files): the linear lookup.
     let mut linear = config(uv(), Coordinates::SlidingCompensated, 2, false);
     linear.schedule.slopes.clear();

@@ -678,7 +678,8 @@ pub struct Summary {
     /// max |x − x̂| per plant over t ≥ settle_time.
     pub settled_error_per_plant: Vec<f64>,
     /// Achieved h_a (if weights were given): ½ x_a(T)'G_a x_a(T) + ½ ∫ x_a'Q_a x_a + u0'R u0,
-    /// trapezoid on x and exact on the held u0, over every sample.
+    /// trapezoid on x and exact on the held u0, over every sample. The design's functional: it
+    /// charges u0 only, as the paper does (u1 is in `effort_u` and `applied_costs`).
     pub costs: Option<Vec<f64>>,
     /// max_a of the achieved costs.
     pub worst_cost: Option<f64>,
@@ -690,6 +691,19 @@ pub struct Summary {
     pub cost_rel_error: Option<Vec<f64>>,
     /// worst achieved / designed value − 1.
     pub worst_cost_rel_error: Option<f64>,
+    /// ½ ∫ u0'R u0 dt (if weights were given): the control energy the design's functional
+    /// charges, and the one inside `costs`.
+    pub effort_u0: Option<f64>,
+    /// ½ ∫ u'R u dt with the applied u = u0 + u1 (if weights were given): what the actuator
+    /// spends, the switching term included.
+    pub effort_u: Option<f64>,
+    /// h_a with the applied u = u0 + u1 in place of u0: `costs − effort_u0 + effort_u`.
+    pub applied_costs: Option<Vec<f64>>,
+    /// max_a of `applied_costs`.
+    pub worst_applied_cost: Option<f64>,
+    /// Chattering: the total variation of u1 per second, `Σ_k |u1(t_{k+1}) − u1(t_k)| / T`
+    /// over every sample (a discontinuous u1 that switches every sample gives ≈ 2β/dt).
+    pub u1_variation_rate: f64,
     /// The time from which the estimate is checked: the designed t_c, or 0.05 T for an
     /// observer that designs none.
     pub t_c: f64,
@@ -917,6 +931,9 @@ pub fn simulate_with(
         ..Default::default()
     };
     let mut running = vec![0.0; np];
+    // ∫ u0'R u0 and ∫ u'R u (the effort), Σ |Δu1| (the chattering).
+    let (mut effort_u0, mut effort_u, mut u1_tv) = (0.0, 0.0, 0.0);
+    let mut u1_prev = vec![0.0; m];
     let limit = ctrl.config().divergence_limit;
     let mut err = vec![0.0; n];
 
@@ -1011,6 +1028,10 @@ pub fn simulate_with(
             } else {
                 0.0
             };
+            effort_u0 += ucost;
+            if j < steps {
+                effort_u += dt * quad(&w.r, &u);
+            }
             for a in 0..np {
                 let xa = &x[xo[a]..xo[a + 1]];
                 running[a] += wx * quad(&w.q[a], xa) + ucost;
@@ -1019,6 +1040,16 @@ pub fn simulate_with(
                 }
             }
         }
+        if j > 0 {
+            u1_tv += st
+                .u1()
+                .iter()
+                .zip(&u1_prev)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+        }
+        u1_prev.copy_from_slice(st.u1());
         if record {
             tr.t.push(t);
             tr.x.push(x);
@@ -1071,10 +1102,21 @@ pub fn simulate_with(
         if let Some(v) = w.designed_value {
             sm.worst_cost_rel_error = Some(worst / v - 1.0);
         }
+        let (e0, e) = (0.5 * effort_u0, 0.5 * effort_u);
+        let applied: Vec<f64> = running.iter().map(|h| h - e0 + e).collect();
+        sm.worst_applied_cost = Some(applied.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+        sm.applied_costs = Some(applied);
+        sm.effort_u0 = Some(e0);
+        sm.effort_u = Some(e);
         sm.costs = Some(running);
         sm.designed_costs = w.designed.clone();
         sm.designed_value = w.designed_value;
     }
+    sm.u1_variation_rate = if sm.steps > 0 {
+        u1_tv / (sm.steps as f64 * dt)
+    } else {
+        0.0
+    };
     sm.t_c = t_c;
     sm.t_c_designed = t_c_designed;
     sm.converged_error = converged_error;

@@ -24,9 +24,13 @@ use crate::MinMaxDesign;
 use nalgebra::{DMatrix, DVector};
 use oism_core::{
     Controller, ControllerConfig, Coordinates, Error, Injection, ObserverConfig, PlantBlocks,
-    Profile, Result, Table,
+    Profile, Result, Switching, Table,
 };
 use serde::Serialize;
+
+/// The default law of u1 of [`ControllerSpec::new`] (docs/sliding.md has the figures it was
+/// chosen from).
+pub const DEFAULT_SWITCHING: Switching = Switching::BoundaryLayer { width: 1.0 };
 
 // ---------------------------------------------------------------------------------------------
 // Lyapunov and Riccati solvers (nalgebra linear algebra only).
@@ -354,6 +358,8 @@ pub struct ControllerSpec {
     pub lipschitz: Option<Profile>,
     /// Divergence threshold (default [`oism_core::DEFAULT_DIVERGENCE_LIMIT`]).
     pub divergence_limit: Option<f64>,
+    /// The law of u1 (default [`DEFAULT_SWITCHING`]; the paper: `Switching::Unit`).
+    pub switching: Switching,
     /// The designed convergence time t_c of the finite-time observer (default: chosen from T, dt
     /// and `noise`, see [`choose_window`]).
     pub t_c: Option<f64>,
@@ -391,6 +397,7 @@ impl ControllerSpec {
             st_lambda: None,
             lipschitz: None,
             divergence_limit: None,
+            switching: DEFAULT_SWITCHING,
             t_c: None,
             noise: 0.0,
         }
@@ -403,6 +410,7 @@ impl ControllerSpec {
             coordinates: Coordinates::Paper,
             time_varying_gains: false,
             injection: InjectionKind::UnitVector,
+            switching: Switching::Unit,
             ..Self::new(q, mu, dt)
         }
     }
@@ -464,6 +472,7 @@ impl ControllerSpec {
                 coordinates: self.coordinates,
                 lag_compensation: gains.lag_compensation,
             },
+            switching: self.switching,
             divergence_limit: self
                 .divergence_limit
                 .unwrap_or(oism_core::DEFAULT_DIVERGENCE_LIMIT),

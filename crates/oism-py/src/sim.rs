@@ -112,6 +112,11 @@ fn summary_dict<'py>(py: Python<'py>, s: &Summary, diverged: bool) -> PyResult<B
     d.set_item("designed_value", s.designed_value)?;
     d.set_item("cost_rel_error", opt_vec(py, &s.cost_rel_error)?)?;
     d.set_item("worst_cost_rel_error", s.worst_cost_rel_error)?;
+    d.set_item("effort_u0", s.effort_u0)?;
+    d.set_item("effort_u", s.effort_u)?;
+    d.set_item("applied_costs", opt_vec(py, &s.applied_costs)?)?;
+    d.set_item("worst_applied_cost", s.worst_applied_cost)?;
+    d.set_item("u1_variation_rate", s.u1_variation_rate)?;
     d.set_item("diverged", diverged)?;
     d.set_item("t_c", s.t_c)?;
     d.set_item("t_c_designed", s.t_c_designed)?;
@@ -240,7 +245,8 @@ impl PyTrajectory {
         self.get(py, 8)
     }
     /// Achieved h_a, one per plant (over every sample, not only the recorded ones); None if
-    /// the run diverged or the controller has no cost weights.
+    /// the run diverged or the controller has no cost weights. The design's functional: it
+    /// charges u0 only, as the paper; `summary()["applied_costs"]` charges u = u0 + u1.
     #[getter]
     fn costs(&self, py: Python<'_>) -> Option<Py<PyArray1<f64>>> {
         self.costs.as_ref().map(|c| c.clone_ref(py))
@@ -265,7 +271,11 @@ impl PyTrajectory {
     /// t ≥ settle_time), `settled_error_per_plant`, `settled_u0_gap` (max |u0(x̂) − u0(x)|
     /// for t ≥ settle_time), `settle_tol`, `settling_time` (None if never settled), `costs`,
     /// `worst_cost`, `designed_costs`, `designed_value`, `cost_rel_error` (achieved/designed
-    /// − 1), `worst_cost_rel_error` (worst/value − 1), `diverged`; over the whole run:
+    /// − 1), `worst_cost_rel_error` (worst/value − 1); the effort: `effort_u0` (½∫u0'Ru0, the
+    /// design's functional charges u0 only, as the paper, and so do `costs`), `effort_u`
+    /// (½∫u'Ru with the applied u = u0 + u1), `applied_costs` and `worst_applied_cost` (h_a
+    /// with u in place of u0), `u1_variation_rate` (chattering: total variation of u1 per
+    /// second); `diverged`; over the whole run:
     /// `t_c` (the designed convergence time, or 0.05 T when `t_c_designed` is False),
     /// `converged_error` (max |x − x̂| for t ≥ t_c), `initial_error` (|x(0) − x̂(0)|),
     /// `prior_error` (|x(0) − x̃(0)|), `max_error_over_bound` (max |x − x̂| / 2 b(t), the
