@@ -2,6 +2,7 @@
 //!
 //! `cargo run --release -p oism-design --example schedule_study -- offgrid`
 //! `cargo run --release -p oism-design --example schedule_study -- cost [dt ...]`
+//! `cargo run --release -p oism-design --example schedule_study -- d`
 //!
 //! `offgrid`: the min-max design of the paper's example (P1), its gain schedule at the grid's
 //! midpoints, interpolated linearly (no slopes) and by cubic Hermite (the design's slopes),
@@ -9,6 +10,9 @@
 //! `cost`: full-state runs with γ = 0 and β = 0 (pure sampled LQ) from the design's x(0) (P1 and the first suite cases):
 //! the achieved worst cost / V* − 1, and the schedule's own part of the achieved costs (against a
 //! run at the same dt with the schedule on an 8× finer grid), linear and cubic Hermite.
+//! `d`: P1 with d_a = [0, 0, 0.2 sin ωt]: the design's grid, its `d_error`, and the error of
+//! k(t) = R⁻¹B'p(t) at the nodes against the same problem at λ* on an 8× finer grid, without
+//! the refinement for d (`d_tol = ∞`, the former behaviour) and with it (the default).
 use oism_core::{Controller, Profile, Table};
 use oism_design::minmax::grid_input;
 use oism_design::riccati::solve_lq;
@@ -160,6 +164,74 @@ fn cost(cases: &[(String, MinMaxDesign)], dts: &[f64]) {
     }
 }
 
+/// P1 with the third state of every plant driven by 0.2 sin(ωt).
+fn p1_with_sine_d(omega: f64) -> oism_design::MultiPlant {
+    let base = examples::paper_system();
+    let plants = base
+        .plants
+        .iter()
+        .map(|p| {
+            let mut p = p.clone();
+            p.d = oism_design::KnownInput::Function(std::sync::Arc::new(move |t: f64| {
+                Ok(nalgebra::DVector::from_column_slice(&[
+                    0.0,
+                    0.0,
+                    0.2 * (omega * t).sin(),
+                ]))
+            }));
+            p
+        })
+        .collect();
+    oism_design::MultiPlant::new(plants, base.r.clone()).unwrap()
+}
+
+fn d_study() {
+    println!("| d | d_tol | grid steps | d_error / max\\|d\\| | max\\|k − k_ref\\| / max\\|k\\| at the nodes | V* |");
+    println!("|---|---|---|---|---|---|");
+    for omega in [3.0, 10.0] {
+        let sys = p1_with_sine_d(omega);
+        for d_tol in [f64::INFINITY, oism_design::minmax::D_TOL] {
+            let opts = oism_design::MinMaxOptions {
+                d_tol,
+                ..Default::default()
+            };
+            let des = minmax_lq(&sys, &examples::paper_x0(), examples::PAPER_T, &opts).unwrap();
+            let steps = des.schedule.rows() - 1;
+            let rf = {
+                let lam = &des.weights;
+                let k = 8 * steps;
+                solve_lq(
+                    &sys.a,
+                    &sys.b,
+                    &sys.weighted_q(lam),
+                    &sys.r,
+                    des.horizon,
+                    &sys.weighted_g(lam),
+                    grid_input(&sys, des.horizon, k).unwrap(),
+                    Some(k),
+                )
+                .unwrap()
+                .gain_table()
+            };
+            let mn = sys.m() * sys.n();
+            let (mut e, mut sc) = (0.0f64, 0.0f64);
+            for i in 0..=steps {
+                let (a, b) = (&des.schedule.row(i)[mn..], &rf.row(8 * i)[mn..]);
+                for (x, y) in a.iter().zip(b) {
+                    e = e.max((x - y).abs());
+                    sc = sc.max(y.abs());
+                }
+            }
+            println!(
+                "| 0.2 sin {omega}t | {d_tol:e} | {steps} | {:.2e} | {:.2e} | {:.8} |",
+                des.d_error / 0.2,
+                e / sc,
+                des.value
+            );
+        }
+    }
+}
+
 /// The suite cases of the cost table (`testing::suite_case(i, 2.0)`).
 const SUITE_CASES: usize = 8;
 
@@ -180,8 +252,9 @@ fn main() {
             }
             cost(&cases, &dts)
         }
+        Some("d") => d_study(),
         Some(other) => {
-            eprintln!("unknown study {other}: offgrid | cost [dt ...]");
+            eprintln!("unknown study {other}: offgrid | cost [dt ...] | d");
             std::process::exit(2);
         }
     }

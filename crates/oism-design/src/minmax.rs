@@ -50,6 +50,10 @@ pub struct MinMaxDesign {
     /// differences of the stored nodes against the equations; structured sweep: the defect of
     /// its Taylor series at the middle and end of every step, see [`crate::structured`]).
     pub riccati_residual: f64,
+    /// The estimated error of d between the schedule's nodes, where the design and the loop
+    /// interpolate it linearly: `max_k |d(t_k + h/2) − (d_k + d_{k+1})/2|` (max norm of the
+    /// stacked d; 0 for a constant d). See [`MinMaxOptions::d_tol`].
+    pub d_error: f64,
 }
 
 impl MinMaxDesign {
@@ -80,7 +84,19 @@ pub struct MinMaxOptions {
     /// steps of the same count; None means steps graded towards T and a schedule grid from
     /// per-plant rates (see [`crate::structured`]).
     pub grid: Option<usize>,
+    /// A time-varying d is interpolated linearly between the grid's nodes: with `grid` None the
+    /// grid is refined (capped at [`D_GRID_MAX`] steps) until the estimated interpolation error
+    /// of d, [`MinMaxDesign::d_error`], is at most `d_tol · max|d|` (default [`D_TOL`]; ∞: no
+    /// refinement). A given `grid` is kept as it is.
+    pub d_tol: f64,
 }
+
+/// The default [`MinMaxOptions::d_tol`].
+pub const D_TOL: f64 = 1e-6;
+/// The most grid steps the refinement for d goes to (and at most [`D_GRID_VALUES`] / (n̄² + n̄)).
+pub const D_GRID_MAX: usize = 50_000;
+/// The most floats (n̄² + n̄ per node: P and p) the refinement for d may make the grid store.
+pub const D_GRID_VALUES: usize = 1 << 24;
 
 impl Default for MinMaxOptions {
     fn default() -> Self {
@@ -88,6 +104,7 @@ impl Default for MinMaxOptions {
             tol: 1e-9,
             max_iterations: 100,
             grid: None,
+            d_tol: D_TOL,
         }
     }
 }
@@ -528,6 +545,12 @@ pub fn minmax_lq_with(
             ));
         }
     }
+    if opts.d_tol.is_nan() || opts.d_tol <= 0.0 {
+        return Err(Error::value(
+            "d_tol",
+            format!("must be > 0 (inf: no refinement), got {}", opts.d_tol),
+        ));
+    }
     let (fine, oracle) = if structured {
         use crate::structured::Structure;
         let (fine, panels) = match opts.grid {
@@ -539,7 +562,12 @@ pub fn minmax_lq_with(
                 // Per-plant rates: neither the steps nor the schedule grow with N.
                 let (rb, rt) = Structure::rates(sys);
                 (
-                    crate::riccati::grid_for_scale(rb.max(rt), horizon),
+                    grid_for_d(
+                        sys,
+                        horizon,
+                        crate::riccati::grid_for_scale(rb.max(rt), horizon),
+                        opts.d_tol,
+                    )?,
                     Structure::graded_panels(sys, horizon, 0.1, 50),
                 )
             }
@@ -567,7 +595,12 @@ pub fn minmax_lq_with(
                     .iter()
                     .map(|p| p.a.norm().max(p.q.norm()))
                     .fold(0.0, f64::max);
-                crate::riccati::grid_for_scale(blocks.max(s2), horizon)
+                grid_for_d(
+                    sys,
+                    horizon,
+                    crate::riccati::grid_for_scale(blocks.max(s2), horizon),
+                    opts.d_tol,
+                )?
             }
         };
         let steps = (fine / 4).max(50).min(fine);
@@ -668,6 +701,7 @@ pub fn minmax_lq_with(
         GridInput::Constant(v) => Table::constant(v.as_slice())?,
         GridInput::Zero => Table::constant(&vec![0.0; n])?,
     };
+    let d_error = d_midpoint_error(sys, horizon, fine)?.0;
     Ok(MinMaxDesign {
         system: sys.clone(),
         x0: x0.clone(),
@@ -682,7 +716,51 @@ pub fn minmax_lq_with(
         schedule,
         d_table,
         riccati_residual,
+        d_error,
     })
+}
+
+/// The linear-interpolation error of d on `steps` uniform steps over [0, T], estimated at the
+/// midpoints: `(max_k |d(t_k + h/2) − (d_k + d_{k+1})/2|, max_k |d_k|)` (max norms; zeros for
+/// a constant d). The estimate is the error's leading term `h²/8 |d''|`.
+pub fn d_midpoint_error(sys: &MultiPlant, horizon: f64, steps: usize) -> Result<(f64, f64)> {
+    if !sys.d_is_time_varying() {
+        return Ok((0.0, 0.0));
+    }
+    let h = horizon / steps as f64;
+    let amax = |v: &DVector<f64>| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    let mut prev = sys.d_at(0.0)?;
+    let (mut err, mut scale) = (0.0f64, amax(&prev));
+    for k in 0..steps {
+        let next = sys.d_at((k + 1) as f64 * h)?;
+        let mid = sys.d_at((k as f64 + 0.5) * h)?;
+        err = err.max(amax(&(mid - (&prev + &next) * 0.5)));
+        scale = scale.max(amax(&next));
+        prev = next;
+    }
+    Ok((err, scale))
+}
+
+/// `fine`, or a finer grid on which the estimated interpolation error of a time-varying d is
+/// at most `d_tol · max|d|` (it falls as h²), capped at [`D_GRID_MAX`] steps.
+pub fn grid_for_d(sys: &MultiPlant, horizon: f64, fine: usize, d_tol: f64) -> Result<usize> {
+    if !sys.d_is_time_varying() || d_tol.is_infinite() {
+        return Ok(fine);
+    }
+    let n = sys.n();
+    let cap = D_GRID_MAX.min(D_GRID_VALUES / (n * n + n)).max(fine);
+    let mut steps = fine;
+    for _ in 0..6 {
+        let (err, scale) = d_midpoint_error(sys, horizon, steps)?;
+        let target = d_tol * scale;
+        if err <= target || steps >= cap {
+            break;
+        }
+        // Error ∝ h²: the predicted step count, 10 % to spare, at least 1.5× the last.
+        let want = (steps as f64 * (err / target).sqrt() * 1.1).ceil() as usize;
+        steps = want.max(steps * 3 / 2).min(cap);
+    }
+    Ok(steps)
 }
 
 /// The known input at arbitrary node times: zero, constant, or its values at the nodes.

@@ -19,7 +19,7 @@ use crate::design::PyMinMaxDesign;
 use crate::errors::{guarded, to_py, IntoPyResult};
 use crate::pyjson;
 use numpy::PyArray1;
-use oism_core::{Controller, Coordinates, Error, Profile, Result, Table};
+use oism_core::{Controller, Coordinates, Error, Profile, Result, Switching, Table};
 use oism_design::tuning::{Bound as QBound, BoundKind, ControllerSpec, InjectionKind};
 use oism_design::{CostWeights, MinMaxDesign, SavedController};
 use pyo3::prelude::*;
@@ -53,6 +53,8 @@ pub const GAIN_KEYS: &[&str] = &[
     "divergence_limit",
     "t_c",
     "noise",
+    "u1",
+    "u1_width",
 ];
 
 /// A gain profile from its JSON form: a number (constant), `{"c0", "c1", "rate"}`
@@ -378,6 +380,8 @@ pub fn tuning(
         }
         spec.x_tilde0 = Some(v);
     }
+    // u1's law: "u1" names it, "u1_width" sets the boundary layer's φ / (β dt).
+    let (mut u1_kind, mut u1_width): (Option<&str>, Option<f64>) = (None, None);
     for (key, v) in &overrides {
         let name = format!("gains.{key}");
         let name = name.as_str();
@@ -469,6 +473,17 @@ pub fn tuning(
                 spec.noise = s;
             }
             "eta" => spec.eta = Some(number(v, name)?),
+            "u1" => u1_kind = Some(string(v, name, &["boundary_layer", "unit"])?),
+            "u1_width" => {
+                let w = number(v, name)?;
+                if !(w.is_finite() && w >= 0.5) {
+                    return Err(Error::value(
+                        name,
+                        format!("the boundary layer's width in units of β·dt must be finite and >= 0.5, got {w}"),
+                    ));
+                }
+                u1_width = Some(w);
+            }
             "divergence_limit" => {
                 let d = number(v, name)?;
                 if d <= 0.0 {
@@ -484,6 +499,19 @@ pub fn tuning(
             }
         }
     }
+    spec.switching = match (u1_kind, u1_width, spec.switching) {
+        (Some("unit"), Some(_), _) => {
+            return Err(Error::value(
+                "gains.u1_width",
+                "applies to u1 = \"boundary_layer\" only (gains.u1 is \"unit\")",
+            ))
+        }
+        (Some("unit"), None, _) => Switching::Unit,
+        (Some(_), w, _) | (None, w @ Some(_), _) => Switching::BoundaryLayer {
+            width: w.unwrap_or(1.0),
+        },
+        (None, None, law) => law,
+    };
     let mut given: Vec<String> = overrides.keys().cloned().collect();
     if spec.l_gain.is_some() {
         given.push("L".into());
@@ -507,6 +535,12 @@ fn with_config(mut g: Value, ctrl: &Controller) -> Value {
         });
         o.entry("divergence_limit")
             .or_insert_with(|| serde_json::to_value(cfg.divergence_limit).unwrap_or(Value::Null));
+        let (u1, width) = match cfg.switching {
+            Switching::Unit => ("unit", Value::Null),
+            Switching::BoundaryLayer { width } => ("boundary_layer", width.into()),
+        };
+        o.entry("u1").or_insert_with(|| u1.into());
+        o.entry("u1_width").or_insert(width);
     }
     g
 }
@@ -523,7 +557,9 @@ fn with_config(mut g: Value, ctrl: &Controller) -> Value {
 /// ``injection`` ("auto", "finite_time", "unit_vector", "super_twisting", "differentiator"), ``coordinates`` ("sliding_compensated", "paper"),
 /// ``bound`` ("envelope", "lyapunov"), ``time_varying``, ``lag_compensation``, ``delta_term``,
 /// ``eps_s``, ``beta_margin``, ``m_margin``, ``m_floor``, ``kappa``, ``eta``, ``st_alpha``,
-/// ``st_lambda``, ``lipschitz``, ``divergence_limit``. A gain profile is a number (constant),
+/// ``st_lambda``, ``lipschitz``, ``divergence_limit``, ``u1`` ("boundary_layer", the default:
+/// u1 = −β s / max(|s|, φ); "unit": the paper's −β unit(s), the "paper" preset's), ``u1_width``
+/// (φ in units of β(t)·dt, default 1, ≥ 0.5; docs/sliding.md). A gain profile is a number (constant),
 /// ``{"c0", "c1", "rate"}`` (c0 + c1·exp(−rate·t)), ``{"h", "values", "t0"}`` (a table) or a
 /// profile as reported in ``ctrl.gains``. ``x_tilde0``: the observer's initial estimate x̃(0)
 /// (default zero; it enters r0 = √N μ + |x̃(0)|).

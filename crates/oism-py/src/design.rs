@@ -253,6 +253,7 @@ pub fn minmax_lq(
                 tol,
                 max_iterations,
                 grid,
+                ..Default::default()
             },
         ))
     })
