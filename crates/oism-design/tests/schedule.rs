@@ -153,3 +153,86 @@ fn tables_without_slopes_still_load() {
         Err(oism_core::Error::Shape { .. })
     ));
 }
+
+/// P1 with d_a = [0, 0, 0.2 sin 3t] (a callable d).
+fn p1_with_sine_d() -> oism_design::MultiPlant {
+    let base = examples::paper_system();
+    let plants = base
+        .plants
+        .iter()
+        .map(|p| {
+            let mut p = p.clone();
+            p.d = oism_design::KnownInput::Function(std::sync::Arc::new(|t: f64| {
+                Ok(nalgebra::DVector::from_column_slice(&[
+                    0.0,
+                    0.0,
+                    0.2 * (3.0 * t).sin(),
+                ]))
+            }));
+            p
+        })
+        .collect();
+    oism_design::MultiPlant::new(plants, base.r.clone()).unwrap()
+}
+
+/// max over the design's nodes of |k − k_ref| / max|k_ref|, k_ref from the same problem at λ*
+/// on `factor`× the grid.
+fn k_error(des: &MinMaxDesign, factor: usize) -> f64 {
+    let steps = des.schedule.rows() - 1;
+    let rf = reference(des, factor * steps);
+    let mn = des.system.m() * des.system.n();
+    let (mut e, mut sc) = (0.0f64, 0.0f64);
+    for i in 0..=steps {
+        for (x, y) in des.schedule.row(i)[mn..]
+            .iter()
+            .zip(&rf.row(factor * i)[mn..])
+        {
+            e = e.max((x - y).abs());
+            sc = sc.max(y.abs());
+        }
+    }
+    e / sc
+}
+
+/// A callable d is sampled on a grid fine enough for it: the default refines P1's grid for
+/// d = 0.2 sin 3t until `d_error ≤ d_tol·max|d|` (measured: 778 → 5834 steps, d_error/max|d|
+/// 4.7e-5 → 8.3e-7, k(t) at the nodes 3.1e-5 → 5.4e-7 relative); `d_tol = ∞` (the former
+/// behaviour) and a given grid keep the grid, and `d_error` says what it leaves.
+#[test]
+fn callable_d_is_sampled_for_its_time_scale() {
+    use oism_design::minmax::D_TOL;
+    use oism_design::MinMaxOptions;
+    let sys = p1_with_sine_d();
+    let x0 = examples::paper_x0();
+    let design = |opts: MinMaxOptions| minmax_lq(&sys, &x0, examples::PAPER_T, &opts).unwrap();
+    let coarse = design(MinMaxOptions {
+        d_tol: f64::INFINITY,
+        ..Default::default()
+    });
+    let fine = design(Default::default());
+    let (nc, nf) = (coarse.schedule.rows() - 1, fine.schedule.rows() - 1);
+    assert!(nf > nc, "grid {nc} -> {nf}");
+    assert!(fine.d_error <= D_TOL * 0.2, "d_error {}", fine.d_error);
+    assert!(coarse.d_error >= 10.0 * fine.d_error);
+    let (ec, ef) = (k_error(&coarse, 8), k_error(&fine, 2));
+    assert!(ef * 10.0 <= ec, "k error {ec:.2e} -> {ef:.2e}");
+    // A given grid is kept.
+    let given = design(MinMaxOptions {
+        grid: Some(nc),
+        ..Default::default()
+    });
+    assert_eq!(given.schedule.rows() - 1, nc);
+    assert!((given.d_error - coarse.d_error).abs() <= 1e-15);
+    // A constant d (P1's own) has no interpolation error; a bad d_tol is refused.
+    assert_eq!(self::design().d_error, 0.0);
+    assert!(minmax_lq(
+        &sys,
+        &x0,
+        1.0,
+        &MinMaxOptions {
+            d_tol: 0.0,
+            ..Default::default()
+        }
+    )
+    .is_err());
+}

@@ -112,6 +112,15 @@ impl PyMinMaxDesign {
     fn riccati_residual(&self) -> f64 {
         self.inner.riccati_residual
     }
+    /// The estimated error of the known input d between the schedule's nodes, where the design
+    /// and the loop interpolate it linearly: max over steps of |d(t_k + h/2) − (d_k + d_{k+1})/2|
+    /// (max norm of the stacked d; 0 for a constant d). With ``grid=None`` the grid is refined
+    /// for a callable d until this is at most 1e-6·max|d| (up to 50 000 steps); a given ``grid``
+    /// is kept, and this says what it leaves. See docs/schedule.md.
+    #[getter]
+    fn d_error(&self) -> f64 {
+        self.inner.d_error
+    }
     /// Nominal x(0) used for λ*.
     #[getter]
     fn x0<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
