@@ -11,6 +11,7 @@
 //!     "dt": 1e-4,
 //!     "horizon": 5.0,
 //!     "schedule": {"t0": 0, "h": 0.01, "width": m*(n̄+1), "values": [...]},  // rows K(t) row-major, then k(t)
+//!                 // + optional "slopes": [...] (d/dt of values: cubic Hermite; absent: linear)
 //!     "d":        {"t0": 0, "h": 1, "width": n̄, "values": [...]},
 //!     "beta": {"exp": {"c0": .., "c1": .., "rate": ..}}  |  {"constant": 4.0}  |  {"table": {..}},
 //!     "observer": {
@@ -20,6 +21,7 @@
 //!                  | {"super_twisting": {"alpha": [profile, ...], "lambda": [profile, ...]}},
 //!       "coordinates": "sliding_compensated" | "paper"
 //!     },
+//!     "switching": "unit" | {"boundary_layer": {"width": 1.0}},  // optional (absent: "unit")
 //!     "divergence_limit": 1e12                                 // optional
 //!   },
 //!   "costs": {"q": [..], "g": [..], "r": [[..]], "designed": [..], "designed_value": ..} | null,

@@ -236,3 +236,47 @@ fn callable_d_is_sampled_for_its_time_scale() {
     )
     .is_err());
 }
+
+/// Both Riccati methods give slopes that are the time derivative of their own values (central
+/// differences of the nodes, O(h²)), and the structured sweep's Hermite schedule agrees with the
+/// dense one between nodes.
+#[test]
+fn slopes_are_the_derivative_for_both_methods() {
+    use oism_design::{minmax_lq_with, RiccatiMethod};
+    let sys = examples::paper_system();
+    let x0 = examples::paper_x0();
+    let mut tabs = vec![];
+    for method in [RiccatiMethod::Dense, RiccatiMethod::Structured] {
+        let des =
+            minmax_lq_with(&sys, &x0, examples::PAPER_T, &Default::default(), method).unwrap();
+        let t = des.schedule.clone();
+        assert!(t.is_hermite(), "{method:?}");
+        let scale = t.slopes.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let mut e = 0.0f64;
+        for i in 1..t.rows() - 1 {
+            for j in 0..t.width {
+                let fd = (t.row(i + 1)[j] - t.row(i - 1)[j]) / (2.0 * t.h);
+                e = e.max((fd - t.slope_row(i)[j]).abs());
+            }
+        }
+        assert!(
+            e <= 1e-3 * scale,
+            "{method:?}: slope vs difference {e:.2e} (scale {scale:.2e})"
+        );
+        tabs.push(t);
+    }
+    let mut a = vec![0.0; tabs[0].width];
+    let mut b = vec![0.0; tabs[1].width];
+    let scale = tabs[0].values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let mut e = 0.0f64;
+    for k in 0..200 {
+        let t = (k as f64 + 0.37) * examples::PAPER_T / 200.0;
+        tabs[0].eval_into(t, &mut a);
+        tabs[1].eval_into(t, &mut b);
+        e = a.iter().zip(&b).fold(e, |e, (x, y)| e.max((x - y).abs()));
+    }
+    assert!(
+        e <= 1e-6 * scale,
+        "dense vs structured between nodes {e:.2e}"
+    );
+}
