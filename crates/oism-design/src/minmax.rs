@@ -52,7 +52,8 @@ pub struct MinMaxDesign {
     pub riccati_residual: f64,
     /// The estimated error of d between the schedule's nodes, where the design and the loop
     /// interpolate it linearly: `max_k |d(t_k + h/2) − (d_k + d_{k+1})/2|` (max norm of the
-    /// stacked d; 0 for a constant d). See [`MinMaxOptions::d_tol`].
+    /// stacked d; 0 for a constant d) over the schedule's grid (dense method) or the sweep's
+    /// panels (structured). See [`MinMaxOptions::d_tol`].
     pub d_error: f64,
 }
 
@@ -87,7 +88,9 @@ pub struct MinMaxOptions {
     /// A time-varying d is interpolated linearly between the grid's nodes: with `grid` None the
     /// grid is refined (capped at [`D_GRID_MAX`] steps) until the estimated interpolation error
     /// of d, [`MinMaxDesign::d_error`], is at most `d_tol · max|d|` (default [`D_TOL`]; ∞: no
-    /// refinement). A given `grid` is kept as it is.
+    /// refinement). A given `grid` is kept as it is. The structured sweep (n̄ ≥
+    /// [`STRUCTURED_MIN_N`]) takes d at its panel boundaries and is not refined: `d_error`
+    /// reports its panels' error.
     pub d_tol: f64,
 }
 
@@ -562,12 +565,7 @@ pub fn minmax_lq_with(
                 // Per-plant rates: neither the steps nor the schedule grow with N.
                 let (rb, rt) = Structure::rates(sys);
                 (
-                    grid_for_d(
-                        sys,
-                        horizon,
-                        crate::riccati::grid_for_scale(rb.max(rt), horizon),
-                        opts.d_tol,
-                    )?,
+                    crate::riccati::grid_for_scale(rb.max(rt), horizon),
                     Structure::graded_panels(sys, horizon, 0.1, 50),
                 )
             }
@@ -701,7 +699,11 @@ pub fn minmax_lq_with(
         GridInput::Constant(v) => Table::constant(v.as_slice())?,
         GridInput::Zero => Table::constant(&vec![0.0; n])?,
     };
-    let d_error = d_midpoint_error(sys, horizon, fine)?.0;
+    // Where d is interpolated linearly: the fine grid (dense), the sweep's panels (structured).
+    let d_error = match &oracle {
+        Oracle::Dense { .. } => d_midpoint_error(sys, horizon, fine)?.0,
+        Oracle::Structured { panels, .. } => d_node_error(sys, panels)?.0,
+    };
     Ok(MinMaxDesign {
         system: sys.clone(),
         x0: x0.clone(),
@@ -728,12 +730,21 @@ pub fn d_midpoint_error(sys: &MultiPlant, horizon: f64, steps: usize) -> Result<
         return Ok((0.0, 0.0));
     }
     let h = horizon / steps as f64;
+    let t: Vec<f64> = (0..=steps).map(|k| k as f64 * h).collect();
+    d_node_error(sys, &t)
+}
+
+/// [`d_midpoint_error`] on any increasing nodes `t`.
+pub fn d_node_error(sys: &MultiPlant, t: &[f64]) -> Result<(f64, f64)> {
+    if !sys.d_is_time_varying() || t.is_empty() {
+        return Ok((0.0, 0.0));
+    }
     let amax = |v: &DVector<f64>| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-    let mut prev = sys.d_at(0.0)?;
+    let mut prev = sys.d_at(t[0])?;
     let (mut err, mut scale) = (0.0f64, amax(&prev));
-    for k in 0..steps {
-        let next = sys.d_at((k + 1) as f64 * h)?;
-        let mid = sys.d_at((k as f64 + 0.5) * h)?;
+    for w in t.windows(2) {
+        let next = sys.d_at(w[1])?;
+        let mid = sys.d_at(0.5 * (w[0] + w[1]))?;
         err = err.max(amax(&(mid - (&prev + &next) * 0.5)));
         scale = scale.max(amax(&next));
         prev = next;
