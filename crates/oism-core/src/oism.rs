@@ -65,9 +65,10 @@ pub enum Switching {
     /// `u1 = −β unit(s)` (the paper; the default of older controller files).
     #[default]
     Unit,
-    /// `u1 = −β s / max(|s|, φ)` with `φ = width·β(t)·dt`, `width > 0`.
+    /// `u1 = −β s / max(|s|, φ)` with `φ = width·β(t)·dt`, `width ≥ 0.5`.
     BoundaryLayer {
-        /// φ in units of β(t)·dt (1: dead-beat inside the layer; < 0.5 is unstable there).
+        /// φ in units of β(t)·dt (1: dead-beat inside the layer, `s_{k+1} = (1 − 1/width) s_k +
+        /// …` there; 0.5 is marginal, below it unstable).
         width: f64,
     },
 }
