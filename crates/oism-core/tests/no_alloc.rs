@@ -50,7 +50,11 @@ fn config(
         plants: plants(),
         dt: 1e-5,
         horizon: 10.0,
-        schedule: Table::new(0.0, 0.02, m * (n + 1), sched).unwrap(),
+        // With slopes: the cubic Hermite lookup the designs produce.
+        schedule: Table::new(0.0, 0.02, m * (n + 1), sched.clone())
+            .unwrap()
+            .with_slopes(sched.iter().map(|v| 0.5 * v).collect())
+            .unwrap(),
         d: Table::constant(&d).unwrap(),
         beta: Profile::Exp {
             c0: 1.3,
@@ -66,6 +70,7 @@ fn config(
             coordinates,
             lag_compensation: lag,
         },
+        switching: oism_core::Switching::default(),
         divergence_limit: 1e12,
     }
 }
@@ -136,6 +141,14 @@ fn step_does_not_allocate() {
         100_000,
     );
     run(config(uv(), Coordinates::Paper, 1, false), false, 20_000);
+    // The boundary-layer u1.
+    let mut layer = config(uv(), Coordinates::SlidingCompensated, 2, false);
+    layer.switching = oism_core::Switching::BoundaryLayer { width: 1.0 };
+    run(layer, false, 20_000);
+    // A schedule without slopes (older files): the linear lookup.
+    let mut linear = config(uv(), Coordinates::SlidingCompensated, 2, false);
+    linear.schedule.slopes.clear();
+    run(linear, false, 20_000);
     run(
         config(uv(), Coordinates::SlidingCompensated, 3, true),
         false,
