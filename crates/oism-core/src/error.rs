@@ -46,6 +46,11 @@ pub enum Error {
         /// Its norm (may be NaN or Inf).
         value: f64,
     },
+    /// The work was cancelled by its interrupt check (Ctrl-C in Python: the bindings re-raise
+    /// the `KeyboardInterrupt` itself), or a Python callable inside it raised a `BaseException`
+    /// that is not an `Exception` (`KeyboardInterrupt`, `SystemExit`), which propagates as
+    /// itself. Nothing the interrupted call would have returned or written is kept.
+    Interrupted,
 }
 
 /// `Result` with [`Error`].
@@ -82,6 +87,7 @@ impl Error {
             Error::Assumption { .. } => "AssumptionError",
             Error::Design { .. } => "DesignError",
             Error::Divergence { .. } => "DivergenceError",
+            Error::Interrupted => "Interrupted",
         }
     }
 }
@@ -100,6 +106,7 @@ impl fmt::Display for Error {
                 message,
             } => write!(f, "assumption {assumption} fails: {message}"),
             Error::Design { message } => write!(f, "design failed: {message}"),
+            Error::Interrupted => write!(f, "interrupted"),
             Error::Divergence {
                 t,
                 step,

@@ -14,6 +14,7 @@
 //! | [`simulate`](mod@simulate) | exact (matrix exponential, zero-order hold) plant simulator, γ signals | spec §5 |
 //! | [`sweep`] | seeded Monte-Carlo scenarios within the A2/A3 bounds | |
 //! | [`io`] | JSON save/load of a tuned controller | |
+//! | [`interrupt`] | cancelling long work (Ctrl-C): a check polled by the long loops | |
 //!
 //! # Example
 //!
@@ -46,6 +47,7 @@
 //! # }
 //! ```
 pub mod examples;
+pub mod interrupt;
 pub mod io;
 pub mod linalg;
 pub mod minmax;

@@ -91,6 +91,17 @@ pub fn safe_norm(a: &DMatrix<f64>) -> f64 {
     }
 }
 
+/// The Euclidean norm of a slice, scaled by its largest entry (no overflow for finite entries
+/// below ~1.8e308/√len).
+pub fn safe_norm_vec(v: &[f64]) -> f64 {
+    let s = v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    if s > 0.0 && s.is_finite() {
+        v.iter().map(|x| (x / s).powi(2)).sum::<f64>().sqrt() * s
+    } else {
+        v.iter().map(|x| x * x).sum::<f64>().sqrt()
+    }
+}
+
 /// Symmetric part.
 pub fn sym(m: &DMatrix<f64>) -> DMatrix<f64> {
     (m + m.transpose()) * 0.5

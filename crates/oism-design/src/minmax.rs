@@ -96,7 +96,16 @@ impl Default for MinMaxOptions {
 struct Column {
     lambda: Vec<f64>,
     costs: Vec<f64>,
-    motion: Motion,
+    /// None when the motion overflowed (a plant with zero weight can be unstable under u_λ
+    /// and grow past the float range over a long T): its costs are then +∞.
+    motion: Option<Motion>,
+}
+
+impl Column {
+    /// Usable by the master: a finite motion with finite costs.
+    fn finite(&self) -> bool {
+        self.motion.is_some() && self.costs.iter().all(|h| h.is_finite())
+    }
 }
 
 /// Which Riccati solver the design uses.
@@ -137,7 +146,7 @@ impl Oracle {
         x0: &DVector<f64>,
         horizon: f64,
     ) -> Result<Column> {
-        let motion = match self {
+        let motion: Result<Motion> = match self {
             Oracle::Dense { d, steps } => {
                 let q = sys.weighted_q(lambda);
                 let g = sys.weighted_g(lambda);
@@ -151,13 +160,13 @@ impl Oracle {
                     d.clone(),
                     Some(*steps),
                 )?;
-                sched.motion(x0)?
+                sched.motion(x0)
             }
             Oracle::Structured { st, panels, d } => {
                 let t0 = std::time::Instant::now();
                 let sw = st.solve(lambda, panels, d, false)?;
                 let t1 = t0.elapsed();
-                let mo = sw.motion(st, x0, panels, d)?;
+                let mo = sw.motion(st, x0, panels, d);
                 if std::env::var_os("OISM_DEBUG").is_some() {
                     eprintln!(
                         "structured sweep: {} panels, {} orders, sweep {:?}, motion {:?}",
@@ -170,12 +179,29 @@ impl Oracle {
                 mo
             }
         };
-        let costs = sys
-            .plants
-            .iter()
-            .enumerate()
-            .map(|(a, p)| motion.cost(sys.x_offsets[a], &p.q, &p.g, &sys.r))
-            .collect();
+        let motion = match motion {
+            Ok(m) => Some(m),
+            // The Riccati solve succeeded but the state left the float range: an iterate with
+            // infinite costs (a valid, useless upper bound), not a failed design.
+            Err(Error::Design { .. }) => None,
+            Err(e) => return Err(e),
+        };
+        let costs = match &motion {
+            Some(mo) => sys
+                .plants
+                .iter()
+                .enumerate()
+                .map(|(a, p)| {
+                    let h = mo.cost(sys.x_offsets[a], &p.q, &p.g, &sys.r);
+                    if h.is_nan() {
+                        f64::INFINITY // ∞·0 in an overflowing quadratic form
+                    } else {
+                        h
+                    }
+                })
+                .collect(),
+            None => vec![f64::INFINITY; sys.n_plants()],
+        };
         Ok(Column {
             lambda: lambda.to_vec(),
             costs,
@@ -196,7 +222,14 @@ struct Search {
 impl Search {
     /// Records a solve; true when the certified gap is within tolerance.
     fn evaluate(&mut self, col: Column) -> bool {
-        let dual: f64 = col.costs.iter().zip(&col.lambda).map(|(h, l)| h * l).sum();
+        // Plants of zero weight are not in D(λ) (0·∞ = 0: their cost may have overflowed).
+        let dual: f64 = col
+            .costs
+            .iter()
+            .zip(&col.lambda)
+            .filter(|(_, l)| **l > 0.0)
+            .map(|(h, l)| h * l)
+            .sum();
         let upper = col.costs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         if std::env::var_os("OISM_DEBUG").is_some() {
             eprintln!(
@@ -213,7 +246,9 @@ impl Search {
             dual,
             upper,
         });
-        self.lower = self.lower.max(dual);
+        if dual.is_finite() {
+            self.lower = self.lower.max(dual);
+        }
         if self.history.len() == 1 || upper < self.history[self.best].upper {
             self.best = self.history.len() - 1;
         }
@@ -259,6 +294,9 @@ impl Search {
                 l[act[j + 1]] += shift;
                 l[act[0]] -= shift;
                 let col = oracle.solve(sys, &l, x0, horizon)?;
+                if !col.finite() {
+                    return Ok(self.evaluate(col).then_some(true));
+                }
                 let fj = resid(&col.costs);
                 jac.set_column(j, &((fj - &f) / shift));
                 if self.evaluate(col) {
@@ -273,12 +311,16 @@ impl Search {
                 next[act[j + 1]] += dy[j];
                 next[act[0]] -= dy[j];
             }
-            if next.iter().any(|v| *v < -1e-12) {
+            if next.iter().any(|v| !v.is_finite() || *v < -1e-12) {
                 return Ok(None); // the face is wrong: let the master move λ
             }
-            project_simplex(&mut next)
-                .ok_or_else(|| Error::design("Newton step left the simplex"))?;
+            if project_simplex(&mut next).is_none() {
+                return Ok(None);
+            }
             let col = oracle.solve(sys, &next, x0, horizon)?;
+            if !col.finite() {
+                return Ok(self.evaluate(col).then_some(true));
+            }
             f = resid(&col.costs);
             lam = next;
             if self.evaluate(col) {
@@ -327,15 +369,46 @@ pub fn grid_input(sys: &MultiPlant, horizon: f64, steps: usize) -> Result<GridIn
 /// sample by sample before any product, so late columns that differ from u_b by 1e-8 keep
 /// their relative precision (a Gram matrix of the columns themselves would lose it to
 /// cancellation), and each direction is scaled to unit curvature.
+///
+/// Scaling (the multipliers λ do not change under either): the costs are normalised to
+/// max_a h_a(u_b) ≈ 1 (the base motion times a power of two σ, costs times σ²), so the cone
+/// problem is as well conditioned for |x0| = 1e6 as for 1; and each difference motion is
+/// scaled by a power of two to entries ≤ 1 before any product, so the forms cannot overflow
+/// for columns whose costs are far above the base's.
 fn master(sys: &MultiPlant, base: &Column, others: &[&Column]) -> Result<Vec<f64>> {
     use clarabel::algebra::CscMatrix;
     use clarabel::solver::{
         DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
     };
     let nplants = sys.n_plants();
+    let base_motion = base
+        .motion
+        .as_ref()
+        .ok_or_else(|| Error::design("min-max master: the best iterate has no finite motion"))?;
+    let c_max = base.costs.iter().cloned().fold(0.0, f64::max);
+    let sigma = if c_max > 0.0 && c_max.is_finite() {
+        pow2(-(c_max.log2() / 2.0).round())
+    } else {
+        1.0
+    };
+    let base_s = scaled(base_motion, sigma);
     let deltas: Vec<Motion> = others
         .iter()
-        .map(|c| c.motion.minus(&base.motion))
+        .filter_map(|c| c.motion.as_ref())
+        .map(|m| {
+            let d = m.minus(base_motion);
+            let big =
+                d.x.iter()
+                    .chain(&d.u)
+                    .flat_map(|v| v.iter())
+                    .fold(0.0f64, |a, v| a.max(v.abs()));
+            let s = if big > 0.0 && big.is_finite() {
+                pow2(-big.log2().ceil())
+            } else {
+                1.0
+            };
+            scaled(&d, s)
+        })
         .collect();
     let k = deltas.len();
     let mut g = vec![DVector::<f64>::zeros(k); nplants];
@@ -343,13 +416,22 @@ fn master(sys: &MultiPlant, base: &Column, others: &[&Column]) -> Result<Vec<f64
     for (a, p) in sys.plants.iter().enumerate() {
         let off = sys.x_offsets[a];
         for i in 0..k {
-            g[a][i] = 2.0 * base.motion.cross(&deltas[i], off, &p.q, &p.g, &sys.r);
+            g[a][i] = 2.0 * base_s.cross(&deltas[i], off, &p.q, &p.g, &sys.r);
             for j in 0..=i {
                 let v = 2.0 * deltas[i].cross(&deltas[j], off, &p.q, &p.g, &sys.r);
                 w[a][(i, j)] = v;
                 w[a][(j, i)] = v;
             }
         }
+    }
+    let costs_s: Vec<f64> = base.costs.iter().map(|h| h * sigma * sigma).collect();
+    if !(g.iter().all(|v| v.iter().all(|x| x.is_finite()))
+        && w.iter().all(|m| m.iter().all(|x| x.is_finite()))
+        && costs_s.iter().all(|h| h.is_finite()))
+    {
+        return Err(Error::design(
+            "min-max master: the cost forms of the iterates are not finite (the nominal motions are too large for floating point); scale x0 and d down or shorten T",
+        ));
     }
     // Unit curvature per direction, then drop the directions no plant sees (collinear columns).
     let wsum = w.iter().fold(DMatrix::zeros(k, k), |acc, x| acc + x);
@@ -360,11 +442,16 @@ fn master(sys: &MultiPlant, base: &Column, others: &[&Column]) -> Result<Vec<f64
     let keep: Vec<usize> = (0..k)
         .filter(|&i| e.eigenvalues[i] > 1e-11 * emax)
         .collect();
+    if keep.is_empty() {
+        return Err(Error::design(
+            "min-max master: the iterates' motions differ in no direction any plant's cost sees, so λ cannot be improved; loosen `tol` or check that x0 and d excite the plants",
+        ));
+    }
     // φ = D V_keep ψ
     let basis = &dsc * DMatrix::from_fn(k, keep.len(), |r, c| e.eigenvectors[(r, keep[c])]);
     let kk = keep.len();
     let nv = kk + 1; // ψ, t
-    let c0 = base.costs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let c0 = costs_s.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     let mut rows: Vec<Vec<f64>> = Vec::new();
     let mut b = Vec::new();
     let mut cones = Vec::new();
@@ -376,7 +463,7 @@ fn master(sys: &MultiPlant, base: &Column, others: &[&Column]) -> Result<Vec<f64
         let ka: Vec<usize> = (0..kk)
             .filter(|&i| ea.eigenvalues[i] > 1e-14 * eamax)
             .collect();
-        let ca = base.costs[a] - c0;
+        let ca = costs_s[a] - c0;
         let mut lin = ga.iter().cloned().collect::<Vec<f64>>();
         lin.push(-1.0);
         rows.push(lin.clone()); // s0 = t − c_a − g'ψ + ½
@@ -453,6 +540,20 @@ fn master(sys: &MultiPlant, base: &Column, others: &[&Column]) -> Result<Vec<f64
         ))
     })?;
     Ok(lam)
+}
+
+/// 2^e (exact scaling).
+fn pow2(e: f64) -> f64 {
+    2f64.powi(e.clamp(-1000.0, 1000.0) as i32)
+}
+
+/// `m` times `s`, sample by sample.
+fn scaled(m: &Motion, s: f64) -> Motion {
+    Motion {
+        x: m.x.iter().map(|v| v * s).collect(),
+        u: m.u.iter().map(|v| v * s).collect(),
+        w: m.w.clone(),
+    }
 }
 
 fn argmax(v: &[f64]) -> usize {
@@ -584,6 +685,7 @@ pub fn minmax_lq_with(
     let mut lambda = vec![1.0 / nplants as f64; nplants];
     let mut converged = false;
     while st.history.len() < opts.max_iterations {
+        crate::interrupt::poll_now()?;
         if st.evaluate(oracle.solve(sys, &lambda, x0, horizon)?) {
             converged = true;
             break;
@@ -600,11 +702,26 @@ pub fn minmax_lq_with(
             }
         }
         let bi = st.best;
+        if !st.cols[bi].finite() {
+            return Err(overflow_error(&st.cols[bi], x0, sys, horizon));
+        }
+        let last = st.cols.last().expect("evaluated");
+        if !last.finite() {
+            // Its motion overflowed (a plant of small weight unstable under u_λ): back off
+            // towards the best λ rather than give the master an unusable column.
+            lambda = last
+                .lambda
+                .iter()
+                .zip(&st.cols[bi].lambda)
+                .map(|(a, b)| 0.5 * (a + b))
+                .collect();
+            continue;
+        }
         let others: Vec<&Column> = st
             .cols
             .iter()
             .enumerate()
-            .filter(|(i, _)| *i != bi)
+            .filter(|(i, c)| *i != bi && c.finite())
             .map(|(_, c)| c)
             .collect();
         lambda = if others.is_empty() {
@@ -624,6 +741,9 @@ pub fn minmax_lq_with(
         ..
     } = st;
     let bi = best;
+    if !cols[bi].finite() {
+        return Err(overflow_error(&cols[bi], x0, sys, horizon));
+    }
     let value = history[bi].upper;
     let gap = (value - lower).max(0.0);
     if !converged {
@@ -649,6 +769,7 @@ pub fn minmax_lq_with(
                 Some(fine),
             )?;
             sched.residual = sched.compute_residual();
+            crate::interrupt::poll_now()?; // the residual stops early (NaN) once interrupted
             (sched.gain_table(), sched.residual)
         }
         Oracle::Structured { st, panels, d } => {
@@ -682,6 +803,20 @@ pub fn minmax_lq_with(
         d_table,
         riccati_residual,
     })
+}
+
+/// The error for a design whose best iterate's costs are not finite: what to change.
+fn overflow_error(col: &Column, x0: &DVector<f64>, sys: &MultiPlant, horizon: f64) -> Error {
+    let d0 = sys
+        .d_at(0.0)
+        .map(|d| crate::linalg::safe_norm_vec(d.as_slice()));
+    Error::design(format!(
+        "the costs h_a = {:?} at λ = {:?} are not finite: the nominal motion overflows floating point over T = {horizon} (|x0| = {:.3e}, |d(0)| = {}); scale x0 and d down (P and K do not depend on them; with d = 0, λ* does not depend on the scale of x0) or shorten T",
+        col.costs,
+        col.lambda,
+        crate::linalg::safe_norm_vec(x0.as_slice()),
+        d0.map_or_else(|_| "?".into(), |v| format!("{v:.3e}")),
+    ))
 }
 
 /// The known input at arbitrary node times: zero, constant, or its values at the nodes.

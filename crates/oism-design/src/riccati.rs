@@ -303,6 +303,8 @@ pub fn finite_horizon_lq(
 ) -> Result<LqSchedule> {
     let mut s = solve_lq(a, b, q, r, horizon, g, d, steps)?;
     s.residual = s.compute_residual();
+    // compute_residual stops early (NaN) once interrupted: report the interrupt.
+    crate::interrupt::poll_now()?;
     Ok(s)
 }
 
@@ -354,6 +356,7 @@ pub fn solve_lq(
     p_mat[k_steps] = crate::linalg::sym(g);
     let mut z = DVector::zeros(2 * n);
     for k in (0..k_steps).rev() {
+        crate::interrupt::poll()?;
         let (pn, pv) = (&p_mat[k + 1], &p_vec[k + 1]);
         let (phi11, phi12) = (back.phi.view((0, 0), (n, n)), back.phi.view((0, n), (n, n)));
         let (phi21, phi22) = (back.phi.view((n, 0), (n, n)), back.phi.view((n, n), (n, n)));
@@ -461,6 +464,9 @@ impl LqSchedule {
         let n = self.a.nrows();
         let mut worst: f64 = 0.0;
         for k in 0..=kk {
+            if crate::interrupt::poll().is_err() {
+                return f64::NAN; // the caller's next poll reports the interrupt
+            }
             let (w, idx): ([f64; 7], Vec<usize>) = if k >= 3 && k + 3 <= kk {
                 (CENTRAL6, (k - 3..=k + 3).collect())
             } else if k < 3 {
@@ -560,6 +566,7 @@ impl LqSchedule {
         let mut x = x0.clone();
         let mut z = DVector::zeros(2 * n);
         for k in 0..kk {
+            crate::interrupt::poll()?;
             for (j, c) in BOOLE.iter().enumerate() {
                 w[SUBSTEPS * k + j] += c * h;
             }

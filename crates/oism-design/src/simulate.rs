@@ -921,6 +921,7 @@ pub fn simulate_with(
     let mut err = vec![0.0; n];
 
     for j in 0..=steps {
+        crate::interrupt::poll()?;
         let t = j as f64 * dt;
         if j == 0 {
             y.copy_from_slice(&y0);

@@ -702,6 +702,7 @@ impl Structure {
         let mut residual: f64 = if defect { 0.0 } else { f64::NAN };
         let mut orders = 0;
         for panel in (0..t.len() - 1).rev() {
+            crate::interrupt::poll()?;
             let h_panel = t[panel + 1] - t[panel];
             let (dp0, dp1) = d_step(d, panel, panel + 1, h_panel, n);
             // In τ from the panel's end: d(σ) = d(t_end) − slope·σ.
@@ -1041,6 +1042,7 @@ impl Sweep {
         let mut x = x0.as_slice().to_vec();
         let mut seg_i = 0;
         for panel in 0..npan {
+            crate::interrupt::poll()?;
             let hp = t[panel + 1] - t[panel];
             for (j, c) in BOOLE.iter().enumerate() {
                 w[SUBSTEPS * panel + j] += c * hp;

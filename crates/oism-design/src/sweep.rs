@@ -214,10 +214,13 @@ pub fn sweep(
     run_ids: &[u64],
 ) -> Result<Vec<RunMetrics>> {
     spec.validate()?;
-    run_ids
-        .par_iter()
-        .map(|&id| run(ctrl, weights, spec, id, 1000).map(|(m, _)| m))
-        .collect()
+    // The workers stop at their next poll once the calling thread's interrupt check says so.
+    crate::interrupt::parallel(|w| {
+        run_ids
+            .par_iter()
+            .map(|&id| w.run(|| run(ctrl, weights, spec, id, 1000).map(|(m, _)| m)))
+            .collect()
+    })
 }
 
 #[cfg(test)]

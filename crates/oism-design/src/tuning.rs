@@ -689,6 +689,9 @@ fn envelope(
         .map(|m| n >= 64 && m.is_square() && m.nrows() == n && *m == DMatrix::identity(n, n))
         .collect();
     for j in 0..=ng {
+        if crate::interrupt::poll().is_err() {
+            break; // the caller's next poll reports the interrupt
+        }
         for (k, m) in mats.iter().enumerate() {
             norms[k][j] = if identity[k] {
                 norm2_upper(&e)
@@ -903,6 +906,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
             .collect(),
         BoundKind::Envelope => envelope(&ahat, &mats, r0, h, ng),
     };
+    crate::interrupt::poll_now()?;
     let b_gca = &bounds[0];
     let b_catk = &bounds[1..=l];
     let b_catk_ahat = &bounds[l + 1..=2 * l];
@@ -1286,6 +1290,7 @@ pub fn choose_window(
         (window, spacing, window / spacing + 1)
     };
     let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
+        crate::interrupt::poll_now()?;
         let (window, spacing, points) = shape(k);
         let g = model.window(Window {
             window,

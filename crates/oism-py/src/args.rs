@@ -125,6 +125,12 @@ pub fn opt_int(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Option<i64>> {
     }
 }
 
+/// A bool (`True`/`False` or a numpy bool; not an int, which may be a mistyped count).
+pub fn boolean(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
+    obj.extract::<bool>()
+        .map_err(|e| conversion_error(obj, e, name, "a bool (True or False)"))
+}
+
 /// A file system path (str or `os.PathLike`).
 pub fn path(obj: &Bound<'_, PyAny>) -> PyResult<PathBuf> {
     obj.extract::<PathBuf>()
@@ -145,6 +151,7 @@ macro_rules! extractors {
     (@ty opt_real) => { Option<f64> };
     (@ty int) => { i64 };
     (@ty opt_int) => { Option<i64> };
+    (@ty boolean) => { bool };
 }
 
 extractors! {
@@ -170,4 +177,7 @@ extractors! {
     k: int("k");
     index: int("index");
     m: int("m");
+    noise: real("noise");
+    full_state: boolean("full_state");
+    smooth: boolean("smooth");
 }

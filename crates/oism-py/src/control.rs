@@ -551,8 +551,7 @@ impl PyController {
     pub fn build(py: Python<'_>, des: &Bound<'_, PyMinMaxDesign>, t: Tuning) -> PyResult<Self> {
         let d: &MinMaxDesign = &des.get().inner;
         let spec = &t.spec;
-        let (ctrl, gains) = py
-            .detach(|| guarded(|| spec.from_design(d)))
+        let (ctrl, gains) = crate::errors::detached_raw(py, &[], || spec.from_design(d))?
             .map_err(|e| to_py(rename(e, &t)))?;
         let spec = &t.spec;
         let gains = serde_json::to_value(&gains)

@@ -137,7 +137,8 @@ pub fn finite(v: f64, name: &str) -> Result<f64> {
 /// slot where a failing callable leaves its exception.
 ///
 /// A callable is wrapped into a closure that re-attaches to the interpreter for each call (the
-/// Rust work around it runs detached); an exception it raises becomes
+/// Rust work around it runs detached); an exception it raises (an `Exception`; a
+/// `KeyboardInterrupt` or `SystemExit` propagates as itself) becomes
 /// `Error::Value { name: "d", message: "the d callable raised: <repr> (at t = ..)" }`, the
 /// exception itself kept in the slot (the bindings chain it as `__cause__`, see
 /// [`crate::errors::detached_with`]). The value's length and finiteness are checked by
@@ -154,6 +155,10 @@ pub fn known_input(obj: Option<&Bound<'_, PyAny>>) -> Result<(KnownInput, ErrorS
         let func = move |t: f64| {
             Python::attach(|py| {
                 let out = f.bind(py).call1((t,)).map_err(|e| {
+                    if crate::errors::is_base_only(py, &e) {
+                        keep(&kept, e); // KeyboardInterrupt, SystemExit: re-raised as itself
+                        return Error::Interrupted;
+                    }
                     let repr = crate::args::exc_repr(py, &e);
                     keep(&kept, e);
                     Error::value("d", format!("the d callable raised: {repr} (at t = {t})"))

@@ -4,6 +4,7 @@
 //! `OismError` and a builtin (`ShapeError(OismError, ValueError)`), carry typed attributes and
 //! pickle. Rust imports them lazily at the first error, when `oism` is necessarily loaded.
 use oism_core::Error;
+use pyo3::exceptions::{PyException, PyKeyboardInterrupt};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -28,7 +29,11 @@ pub fn class_name(err: &Error) -> &'static str {
 }
 
 /// Converts an oism error into the Python exception of its class, with its attributes.
+/// `Error::Interrupted` with no Python exception to re-raise is a plain `KeyboardInterrupt`.
 pub fn to_py(err: Error) -> PyErr {
+    if matches!(err, Error::Interrupted) {
+        return PyKeyboardInterrupt::new_err("interrupted");
+    }
     Python::attach(|py| build(py, &err).unwrap_or_else(|e| e))
 }
 
@@ -47,7 +52,7 @@ fn build(py: Python<'_>, err: &Error) -> PyResult<PyErr> {
         }
         Error::Value { name, .. } => kw.set_item("name", name)?,
         Error::Assumption { assumption, .. } => kw.set_item("assumption", *assumption)?,
-        Error::Design { .. } => {}
+        Error::Design { .. } | Error::Interrupted => {}
         Error::Divergence {
             t,
             step,
@@ -103,7 +108,8 @@ pub fn guarded<T>(f: impl FnOnce() -> oism_core::Result<T>) -> oism_core::Result
     }
 }
 
-/// Runs long Rust work with the GIL released (`py.detach`), guarded against panics.
+/// Runs long Rust work with the GIL released (`py.detach`), guarded against panics and
+/// interruptible (see [`detached_raw`]).
 ///
 /// Safe with Python callables inside (a `d` callable): their closures re-attach with
 /// `Python::attach` for each call.
@@ -111,7 +117,59 @@ pub fn detached<T: Send>(
     py: Python<'_>,
     f: impl FnOnce() -> oism_core::Result<T> + Send,
 ) -> PyResult<T> {
-    py.detach(|| guarded(f)).map_err(to_py)
+    detached_with(py, &[], f)
+}
+
+/// The interrupt check of the bindings (see `oism_design::interrupt`): takes the GIL and runs
+/// Python's signal handlers (`PyErr_CheckSignals`, which acts on the main thread only); the
+/// exception a handler raises (`KeyboardInterrupt` for Ctrl-C) is kept in `slot`.
+fn signal_check(slot: &ErrorSlot) -> oism_design::interrupt::Check {
+    let kept = slot.clone();
+    std::sync::Arc::new(move || {
+        Python::attach(|py| match py.check_signals() {
+            Ok(()) => false,
+            Err(e) => {
+                keep(&kept, e);
+                true
+            }
+        })
+    })
+}
+
+/// True for an exception that must propagate as itself: a `BaseException` that is not an
+/// `Exception` (`KeyboardInterrupt`, `SystemExit`, `GeneratorExit`).
+pub fn is_base_only(py: Python<'_>, e: &PyErr) -> bool {
+    !e.is_instance_of::<PyException>(py)
+}
+
+/// Runs `f` detached and guarded, with Python's signal handlers run every
+/// `oism_design::interrupt::INTERVAL` from inside the long loops: on Ctrl-C the work stops
+/// and the outer `Err` is the handler's exception itself (the `KeyboardInterrupt`), also when
+/// the work finished regardless. `Error::Interrupted` from a Python callable that raised a
+/// `KeyboardInterrupt`/`SystemExit` (kept in one of `slots`) is that exception itself.
+/// Otherwise the work's own result.
+pub fn detached_raw<T: Send>(
+    py: Python<'_>,
+    slots: &[ErrorSlot],
+    f: impl FnOnce() -> oism_core::Result<T> + Send,
+) -> PyResult<oism_core::Result<T>> {
+    let signal = new_slot();
+    let check = signal_check(&signal);
+    let r = py.detach(|| oism_design::interrupt::with_check(check, || guarded(f)));
+    if let Some(e) = signal.lock().ok().and_then(|mut g| g.take()) {
+        clear_slots(slots);
+        return Err(e);
+    }
+    if matches!(r, Err(Error::Interrupted)) {
+        for s in slots {
+            if let Some(e) = s.lock().ok().and_then(|mut g| g.take()) {
+                clear_slots(slots);
+                return Err(e);
+            }
+        }
+        return Err(to_py(Error::Interrupted));
+    }
+    Ok(r)
 }
 
 /// Where a failing Python callable (a `d` or a `gamma`) leaves its exception, so that the
@@ -169,7 +227,7 @@ pub fn detached_with<T: Send>(
     f: impl FnOnce() -> oism_core::Result<T> + Send,
 ) -> PyResult<T> {
     clear_slots(slots);
-    let r = py.detach(|| guarded(f));
+    let r = detached_raw(py, slots, f)?;
     match r {
         Ok(v) => {
             clear_slots(slots);
@@ -256,6 +314,8 @@ mod tests {
             Error::Assumption { .. } => "AssumptionError",
             Error::Design { .. } => "DesignError",
             Error::Divergence { .. } => "DivergenceError",
+            // Not an oism class: the builtin, or the Python exception it stands for.
+            Error::Interrupted => "KeyboardInterrupt",
         }
     }
 

@@ -311,7 +311,7 @@ impl PyRandomBounded {
         amplitude: &Bound<'_, PyAny>,
         seed: Option<&Bound<'_, PyAny>>,
         #[pyo3(from_py_with = args::interval)] interval: f64,
-        smooth: bool,
+        #[pyo3(from_py_with = args::smooth)] smooth: bool,
     ) -> PyResult<Self> {
         let a = self::amplitude(amplitude, "amplitude").py_err()?;
         let seed = match seed {
@@ -471,8 +471,9 @@ pub fn seed_arg(obj: &Bound<'_, PyAny>, name: &str) -> Result<u64> {
 
 /// A Python γ argument as a Rust `Gamma`. `None` is the default `Sine(1.0, 1.0)` (γ = sin t);
 /// a callable `gamma(t, x)` (x: the stacked true state as a float64 array of n̄) becomes
-/// `Gamma::Function`, which re-attaches to the interpreter for each sample: its exception
-/// becomes `InvalidValueError(name="gamma")` with the exception's repr and t in the message (the
+/// `Gamma::Function`, which re-attaches to the interpreter for each sample: its exception (an
+/// `Exception`; a `KeyboardInterrupt` or `SystemExit` propagates as itself) becomes
+/// `InvalidValueError(name="gamma")` with the exception's repr and t in the message (the
 /// original is kept in the returned slot), a value of the wrong length a `ShapeError` (checked
 /// by the simulator).
 pub fn gamma_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Gamma, ErrorSlot)> {
@@ -519,6 +520,10 @@ pub fn gamma_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Gamma, ErrorSlot)>
             Python::attach(|py| {
                 let xa = PyArray1::from_slice(py, x);
                 let out = f.bind(py).call1((t, xa)).map_err(|e| {
+                    if crate::errors::is_base_only(py, &e) {
+                        keep(&kept, e); // KeyboardInterrupt, SystemExit: re-raised as itself
+                        return Error::Interrupted;
+                    }
                     let repr = args::exc_repr(py, &e);
                     keep(&kept, e);
                     Error::value(

@@ -477,11 +477,11 @@ pub fn simulate(
     x0: &Bound<'_, PyAny>,
     gamma: Option<&Bound<'_, PyAny>>,
     #[pyo3(from_py_with = args::opt_big_t)] T: Option<f64>,
-    full_state: bool,
+    #[pyo3(from_py_with = args::full_state)] full_state: bool,
     #[pyo3(from_py_with = args::record_every)] record_every: i64,
     #[pyo3(from_py_with = args::opt_settle_time)] settle_time: Option<f64>,
     #[pyo3(from_py_with = args::opt_settle_tol)] settle_tol: Option<f64>,
-    noise: f64,
+    #[pyo3(from_py_with = args::noise)] noise: f64,
     noise_seed: u64,
 ) -> PyResult<PyTrajectory> {
     let c = ctrl.get();
@@ -560,17 +560,9 @@ pub fn simulate(
         })
     })
     .py_err()?;
-    let res = py.detach(|| guarded(|| simulate_with(&c.ctrl, &x0, &gamma, &opts)));
-    let tr = match res {
-        Ok(tr) => tr,
-        Err(e) => {
-            let err = to_py(e);
-            if let Some(orig) = slot.lock().ok().and_then(|mut g| g.take()) {
-                err.set_cause(py, Some(orig));
-            }
-            return Err(err);
-        }
-    };
+    let tr = crate::errors::detached_with(py, std::slice::from_ref(&slot), || {
+        simulate_with(&c.ctrl, &x0, &gamma, &opts)
+    })?;
     let diverged = tr.diverged.clone();
     let ptr = PyTrajectory::from_rust(py, tr, c.ctrl.dt())?;
     match diverged {
