@@ -16,12 +16,14 @@ from __future__ import annotations
 from . import _oism
 from ._errors import (
     AssumptionError,
+    ConditioningWarning,
     ConfigError,
     DesignError,
     DivergenceError,
     InvalidValueError,
     OismError,
     OismValueError,
+    OismWarning,
     ShapeError,
 )
 from ._oism import (
@@ -72,6 +74,8 @@ __all__ = [
     "DesignError",
     "DivergenceError",
     "ConfigError",
+    "OismWarning",
+    "ConditioningWarning",
     "sweep",
     "replay",
     "Ball",

@@ -18,6 +18,8 @@ __all__ = [
     "DesignError",
     "DivergenceError",
     "ConfigError",
+    "OismWarning",
+    "ConditioningWarning",
 ]
 
 
@@ -138,3 +140,14 @@ class ConfigError(OismError, ValueError):
         if not message:
             message = ": ".join(part for part in (path, key, problem) if part)
         super().__init__(message, key=key, path=path, problem=problem)
+
+
+class OismWarning(UserWarning):
+    """Base class of the warnings oism issues (``warnings.warn``)."""
+
+
+class ConditioningWarning(OismWarning):
+    """The tuning found the estimate poorly conditioned: the observability stack H or the
+    finite-time observer's window has a small σ_min/σ_max, or the estimate is predicted to miss
+    its target. Issued by :class:`oism.Controller`; the message states the figure (the same
+    text is in ``Controller.gains["warnings"]``)."""

@@ -474,27 +474,37 @@ impl LqSchedule {
             } else {
                 (FORWARD6.map(|c| -c), (0..7).map(|i| k - i).collect())
             };
+            // Compared as increments over one step (h·P'), so that nothing is divided by a
+            // tiny h. The rounding of the stored nodes, ~ε Σ|c_i|‖P_i‖, is what a finite
+            // difference cannot resolve below: it floors the scale, so for steps too short to
+            // resolve P' (T = 1e-300) the residual stays finite, at most O(1) (unverified).
             let mut dp_fd = DMatrix::zeros(n, n);
             let mut dv_fd = DVector::zeros(n);
+            let (mut noise_p, mut noise_v) = (0.0, 0.0);
             for (c, &i) in w.iter().zip(&idx) {
                 if *c != 0.0 {
-                    dp_fd += &self.p_mat[i] * (*c / h);
-                    dv_fd += &self.p_vec[i] * (*c / h);
+                    dp_fd += &self.p_mat[i] * *c;
+                    dv_fd += &self.p_vec[i] * *c;
+                    noise_p += c.abs() * self.p_mat[i].norm();
+                    noise_v += c.abs() * self.p_vec[i].norm();
                 }
             }
+            let eps16 = 16.0 * f64::EPSILON;
             let p = &self.p_mat[k];
             let pa = p * &self.a;
             let psp = p * &self.s * p;
             let (dp, dv) = self.rhs(k);
             let scale_p = 2.0 * pa.norm() + psp.norm() + self.q.norm() + dp.norm();
-            worst = worst.max((&dp_fd - &dp).norm() / scale_p.max(f64::MIN_POSITIVE));
+            let floor_p = (h * scale_p).max(eps16 * noise_p).max(f64::MIN_POSITIVE);
+            worst = worst.max((&dp_fd - &dp * h).norm() / floor_p);
             if !self.d.is_zero() || self.p_vec[k].norm() > 0.0 {
                 let acl = &self.a - &self.s * p;
                 let scale_v = (acl.transpose() * &self.p_vec[k]).norm()
                     + (p * self.d.at(k, n)).norm()
                     + dv.norm();
                 if scale_v > 1e-300 {
-                    worst = worst.max((&dv_fd - &dv).norm() / scale_v);
+                    let floor_v = (h * scale_v).max(eps16 * noise_v).max(f64::MIN_POSITIVE);
+                    worst = worst.max((&dv_fd - &dv * h).norm() / floor_v);
                 }
             }
         }

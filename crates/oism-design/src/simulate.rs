@@ -83,9 +83,14 @@ impl Amplitude {
             Amplitude::Vector(v) => v[i],
         }
     }
-    /// The Euclidean norm of the per-channel amplitudes over m channels.
+    /// The Euclidean norm of the per-channel amplitudes over m channels (scaled by the largest,
+    /// so `1e200` gives `1e200·√m`, not an overflow; +∞ only when the norm itself is beyond the
+    /// float range).
     pub fn norm(&self, m: usize) -> f64 {
-        (0..m).map(|i| self.get(i).powi(2)).sum::<f64>().sqrt()
+        match self {
+            Amplitude::Scalar(a) => a.abs() * (m as f64).sqrt(),
+            Amplitude::Vector(v) => crate::linalg::safe_norm_vec(&v[..m.min(v.len())]),
+        }
     }
     fn validate(&self, name: &str, m: usize) -> Result<()> {
         match self {
@@ -686,9 +691,9 @@ pub struct Summary {
     pub designed_costs: Option<Vec<f64>>,
     /// Designed value.
     pub designed_value: Option<f64>,
-    /// achieved/designed − 1 per plant.
+    /// achieved/designed − 1 per plant (None when a designed cost is 0, or not finite).
     pub cost_rel_error: Option<Vec<f64>>,
-    /// worst achieved / designed value − 1.
+    /// worst achieved / designed value − 1 (None when the designed value is 0, or not finite).
     pub worst_cost_rel_error: Option<f64>,
     /// The time from which the estimate is checked: the designed t_c, or 0.05 T for an
     /// observer that designs none.
@@ -1066,11 +1071,16 @@ pub fn simulate_with(
     if let (Some(w), None) = (&opts.costs, &tr.diverged) {
         let worst = running.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         sm.worst_cost = Some(worst);
+        // A relative error needs a designed cost > 0 (x0 = 0 and d = 0 design costs of 0):
+        // None otherwise, never ±∞ or NaN.
         if let Some(des) = &w.designed {
-            sm.cost_rel_error = Some(running.iter().zip(des).map(|(a, b)| a / b - 1.0).collect());
+            let rel: Vec<f64> = running.iter().zip(des).map(|(a, b)| a / b - 1.0).collect();
+            if des.iter().all(|b| *b > 0.0) && rel.iter().all(|r| r.is_finite()) {
+                sm.cost_rel_error = Some(rel);
+            }
         }
         if let Some(v) = w.designed_value {
-            sm.worst_cost_rel_error = Some(worst / v - 1.0);
+            sm.worst_cost_rel_error = Some(worst / v - 1.0).filter(|r| v > 0.0 && r.is_finite());
         }
         sm.costs = Some(running);
         sm.designed_costs = w.designed.clone();
@@ -1183,7 +1193,9 @@ fn checks(
                 .all(|(a, b)| (a - b).abs() <= 1e-12 * (1.0 + a.abs()))
     });
     match (sm.worst_cost, sm.designed_value) {
-        (Some(w), Some(v)) if same_x0 && (horizon - design_horizon).abs() <= 0.5 * ctrl.dt() => {
+        (Some(w), Some(v))
+            if v > 0.0 && same_x0 && (horizon - design_horizon).abs() <= 0.5 * ctrl.dt() =>
+        {
             let rel = w / v - 1.0;
             out.push(check(
                 "cost",

@@ -180,6 +180,20 @@ pub fn run(
     run_id: u64,
     record_every: usize,
 ) -> Result<(RunMetrics, Trajectory)> {
+    run_with(ctrl, weights, spec, run_id, record_every, None)
+}
+
+/// [`run`] with what the controller was designed for (its q, μ, x0), so that the
+/// trajectory's [`crate::simulate::Summary::checks`] hold the run against it (a sweep whose q
+/// exceeds the controller's fails `gamma_within_q`). The metrics do not depend on it.
+pub fn run_with(
+    ctrl: &Controller,
+    weights: &CostWeights,
+    spec: &SweepSpec,
+    run_id: u64,
+    record_every: usize,
+    promise: Option<crate::simulate::Promise>,
+) -> Result<(RunMetrics, Trajectory)> {
     spec.validate()?;
     let plant = ctrl.plant();
     let (x0, gamma) = scenario(spec, plant.x_offsets(), plant.m(), run_id);
@@ -188,6 +202,7 @@ pub fn run(
         record_every,
         costs: Some(weights.clone()),
         settle_time: spec.settle_time,
+        promise,
         ..Default::default()
     };
     let traj = simulate_with(ctrl, &x0, &gamma, &opts)?;

@@ -557,6 +557,14 @@ pub struct Gains {
     pub lag_compensation: bool,
     /// `|H⁺|`.
     pub h_pinv_norm: f64,
+    /// σ_min/σ_max of the stack H the estimate inverts (the (Ã, C) hierarchy's, or the (Â, C)
+    /// one of the differentiator): below [`MIN_CONDITIONING`] a direction of the state is seen
+    /// so faintly that rounding and noise are amplified by its inverse (a warning).
+    pub h_conditioning: f64,
+    /// What in this tuning the estimate cannot be trusted for (poor conditioning of H or of the
+    /// finite-time window, a predicted error above its target), each stating its figure;
+    /// `oism.Controller` issues each as an `oism.ConditioningWarning`.
+    pub warnings: Vec<String>,
     /// Observability index l.
     pub observability_index: usize,
     /// Names of the overridden values.
@@ -635,6 +643,27 @@ fn norm2_upper(m: &DMatrix<f64>) -> f64 {
         .map(|r| m.row(r).abs().sum())
         .fold(0.0, f64::max);
     (n1 * ni).sqrt()
+}
+
+/// [`Gains::h_conditioning`] below this is warned about: the estimate's rounding alone is then
+/// amplified beyond ~1e-16/1e-6 = 1e-10 relative, and any output noise by over 1e6.
+pub const MIN_CONDITIONING: f64 = 1e-6;
+
+/// [`Gains::window_conditioning`] below this is warned about (the paper's example: 1.4e-3 at
+/// dt = 1e-3; its window's noise gain grows as the inverse).
+pub const MIN_WINDOW_CONDITIONING: f64 = 1e-9;
+
+/// σ_min/σ_max over the min(rows, cols) singular values (0 for a zero or empty matrix).
+fn conditioning(m: &DMatrix<f64>) -> f64 {
+    let sv = crate::linalg::singular_values(m);
+    let (lo, hi) = sv
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    if hi > 0.0 && hi.is_finite() {
+        lo / hi
+    } else {
+        0.0
+    }
 }
 
 fn norm2(m: &DMatrix<f64>) -> f64 {
@@ -1084,6 +1113,40 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
             }
         }
     };
+    // The stack the estimate inverts: the differentiator's (Â, C), the hierarchy's (Ã, C).
+    let (h_pinv_norm, h_conditioning) = match injection {
+        InjectionKind::Differentiator => {
+            let mut hh = DMatrix::zeros((l + 1) * p, n);
+            let mut blk = c.clone();
+            for k in 0..=l {
+                hh.rows_mut(k * p, p).copy_from(&blk);
+                blk = &blk * &ahat;
+            }
+            (norm2(&crate::linalg::pinv(&hh)), conditioning(&hh))
+        }
+        _ => (norm2(&sys.h_pinv), conditioning(&sys.h)),
+    };
+    let mut warnings = vec![];
+    if !(h_conditioning >= MIN_CONDITIONING) {
+        warnings.push(format!(
+            "the observability stack H is poorly conditioned: σ_min/σ_max = {h_conditioning:.3e} < {MIN_CONDITIONING:.0e} (|H⁺| = {h_pinv_norm:.3e}, l = {l}): a direction of the state barely reaches the outputs, so rounding and noise enter the estimate amplified by ~{:.1e}; improve C (measure that direction) or rescale the states",
+            1.0 / h_conditioning.max(f64::MIN_POSITIVE)
+        ));
+    }
+    if let Some(w) = &ft {
+        if !(w.conditioning >= MIN_WINDOW_CONDITIONING) {
+            warnings.push(format!(
+                "the finite-time observer's window is poorly conditioned: σ_min/σ_max of its output map = {:.3e} < {MIN_WINDOW_CONDITIONING:.0e} (noise gain ‖N‖_F = {:.3e}); the estimate amplifies output noise and model error by that much",
+                w.conditioning, w.noise_gain
+            ));
+        }
+        if !w.meets {
+            warnings.push(format!(
+                "the finite-time estimate is predicted to miss its target: error {:.3e} at t_c = {:.4} s > target {:.3e} (1e-3 μ); use a smaller dt, a longer T or a better conditioned C",
+                w.predicted, w.t_c, w.target
+            ));
+        }
+    }
     Ok(Gains {
         l_gain: (0..n)
             .map(|i| l_gain.row(i).iter().copied().collect())
@@ -1119,19 +1182,9 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         injection,
         filter_order: spec.filter_order,
         lag_compensation: spec.lag_compensation,
-        h_pinv_norm: match injection {
-            // The differentiator inverts the (Â, C) stack, the hierarchy the (Ã, C) one.
-            InjectionKind::Differentiator => {
-                let mut hh = DMatrix::zeros((l + 1) * p, n);
-                let mut blk = c.clone();
-                for k in 0..=l {
-                    hh.rows_mut(k * p, p).copy_from(&blk);
-                    blk = &blk * &ahat;
-                }
-                norm2(&crate::linalg::pinv(&hh))
-            }
-            _ => norm2(&sys.h_pinv),
-        },
+        h_pinv_norm,
+        h_conditioning,
+        warnings,
         observability_index: l,
         overridden,
         b,

@@ -685,7 +685,29 @@ impl PyController {
         let one = 1.0f64.into_pyobject(py)?.into_any();
         let q = q.filter(|q| !q.is_none()).unwrap_or(&one);
         let t = guarded(|| tuning(n, p, horizon, dt, q, mu, tau, gains, x_tilde0)).py_err()?;
-        Self::build(py, des, t)
+        let c = Self::build(py, des, t)?;
+        // What the tuning found the estimate cannot be trusted for (tuning::Gains::warnings).
+        let warnings: Vec<String> = c
+            .gains
+            .as_ref()
+            .and_then(|g| g.get("warnings"))
+            .and_then(Value::as_array)
+            .map(|ws| {
+                ws.iter()
+                    .filter_map(|w| w.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
+        if !warnings.is_empty() {
+            let cls = py
+                .import(crate::errors::ERRORS_MODULE)?
+                .getattr("ConditioningWarning")?;
+            for w in warnings {
+                let msg = std::ffi::CString::new(w.replace('\0', " ")).unwrap_or_default();
+                PyErr::warn(py, &cls, &msg, 1)?;
+            }
+        }
+        Ok(c)
     }
 
     /// Every value the tuning chose (or was given): `tuning::Gains` as a dict (plus the

@@ -344,7 +344,14 @@ impl PyLqSchedule {
     fn cost(&self, py: Python<'_>, x0: &Bound<'_, PyAny>) -> PyResult<f64> {
         let x0 = self.x0_arg(x0).py_err()?;
         detached(py, || {
-            Ok(self.inner.motion(&x0)?.cost(0, &self.q, &self.g, &self.r))
+            let c = self.inner.motion(&x0)?.cost(0, &self.q, &self.g, &self.r);
+            if !c.is_finite() {
+                return Err(oism_core::Error::design(format!(
+                    "the optimal cost from x0 is {c}: the motion is too large for floating point (|x0| = {:.3e}); scale x0 and d down (the cost scales as their square)",
+                    oism_design::linalg::safe_norm_vec(x0.as_slice())
+                )));
+            }
+            Ok(c)
         })
     }
     /// The optimal motion from x0, sampled uniformly (the grid nodes and the points between

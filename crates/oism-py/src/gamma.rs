@@ -65,6 +65,18 @@ fn amplitude_args<'py>(py: Python<'py>, a: &Amplitude) -> PyResult<Bound<'py, Py
     })
 }
 
+/// A bound as a float, or a named error when it is beyond the float range.
+fn finite_bound(b: f64) -> Result<f64> {
+    if b.is_finite() {
+        Ok(b)
+    } else {
+        Err(Error::value(
+            "amplitude",
+            format!("the bound on |γ| is {b}: the amplitudes are too large for floating point"),
+        ))
+    }
+}
+
 fn finite(name: &str, v: f64) -> Result<f64> {
     oism_core::error::check_finite(name, &[v]).map(|_| v)
 }
@@ -119,9 +131,7 @@ impl PyConstant {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
-        Ok(Gamma::Constant(self.amplitude.clone())
-            .bound(m)
-            .unwrap_or(f64::NAN))
+        finite_bound(self.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!("Constant({})", amplitude_repr(&self.amplitude))
@@ -182,7 +192,7 @@ impl PySine {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.inner.amplitude]).py_err()?;
-        Ok(self.inner.amplitude.norm(m))
+        finite_bound(self.inner.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!(
@@ -260,7 +270,7 @@ impl PySines {
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let amps: Vec<&Amplitude> = self.terms.iter().map(|s| &s.amplitude).collect();
         let m = channels(m, &amps).py_err()?;
-        Ok(self.terms.iter().map(|s| s.amplitude.norm(m)).sum())
+        finite_bound(self.terms.iter().map(|s| s.amplitude.norm(m)).sum()).py_err()
     }
     fn __len__(&self) -> usize {
         self.terms.len()
@@ -355,7 +365,7 @@ impl PyRandomBounded {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
-        Ok(self.amplitude.norm(m))
+        finite_bound(self.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!(
@@ -433,7 +443,7 @@ impl PyTanhState {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
-        Ok(self.amplitude.norm(m))
+        finite_bound(self.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!(

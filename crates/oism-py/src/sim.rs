@@ -265,7 +265,8 @@ impl PyTrajectory {
     /// t ≥ settle_time), `settled_error_per_plant`, `settled_u0_gap` (max |u0(x̂) − u0(x)|
     /// for t ≥ settle_time), `settle_tol`, `settling_time` (None if never settled), `costs`,
     /// `worst_cost`, `designed_costs`, `designed_value`, `cost_rel_error` (achieved/designed
-    /// − 1), `worst_cost_rel_error` (worst/value − 1), `diverged`; over the whole run:
+    /// − 1; None when a designed cost is 0), `worst_cost_rel_error` (worst/value − 1; None when
+    /// the designed value is 0), `diverged`; over the whole run:
     /// `t_c` (the designed convergence time, or 0.05 T when `t_c_designed` is False),
     /// `converged_error` (max |x − x̂| for t ≥ t_c), `initial_error` (|x(0) − x̂(0)|),
     /// `prior_error` (|x(0) − x̃(0)|), `max_error_over_bound` (max |x − x̂| / 2 b(t), the
@@ -804,8 +805,20 @@ pub fn replay_run(
         Ok((weights, spec, id))
     })
     .py_err()?;
+    let promise = oism_design::simulate::Promise {
+        q: c.q_bound,
+        mu: c.mu,
+        x0: c.x0.clone(),
+    };
     let (_, tr) = detached(py, || {
-        sweep::run(&c.ctrl, &weights, &spec, id, record_every as usize)
+        sweep::run_with(
+            &c.ctrl,
+            &weights,
+            &spec,
+            id,
+            record_every as usize,
+            Some(promise),
+        )
     })?;
     PyTrajectory::from_rust(py, tr, c.ctrl.dt())
 }
