@@ -95,16 +95,23 @@ impl Default for MinMaxOptions {
 /// One Riccati solve at λ, with the nominal motion it produces.
 struct Column {
     lambda: Vec<f64>,
+    /// h_a(u_λ) (may overflow to +∞ where the scaled ones do not).
     costs: Vec<f64>,
+    /// The costs of the scaled problem (x0 and d times a power of two, see [`minmax_lq_with`]).
+    costs_s: Vec<f64>,
     /// None when the motion overflowed (a plant with zero weight can be unstable under u_λ
     /// and grow past the float range over a long T): its costs are then +∞.
     motion: Option<Motion>,
 }
 
 impl Column {
-    /// Usable by the master: a finite motion with finite costs.
+    /// Usable by the master and Newton: a finite (scaled) motion with finite costs.
     fn finite(&self) -> bool {
-        self.motion.is_some() && self.costs.iter().all(|h| h.is_finite())
+        self.motion.is_some() && self.costs_s.iter().all(|h| h.is_finite())
+    }
+    /// Its costs are finite in the problem's own units.
+    fn reportable(&self) -> bool {
+        self.finite() && self.costs.iter().all(|h| h.is_finite())
     }
 }
 
@@ -138,13 +145,57 @@ enum Oracle {
     },
 }
 
+/// The values of a sampled known input.
+fn input_values(d: &GridInput) -> Box<dyn Iterator<Item = &f64> + '_> {
+    match d {
+        GridInput::Zero => Box::new(std::iter::empty()),
+        GridInput::Constant(v) => Box::new(v.iter()),
+        GridInput::Nodes(v) => Box::new(v.iter().flat_map(|x| x.iter())),
+    }
+}
+
+/// A sampled known input times `s`.
+fn scaled_input(d: &GridInput, s: f64) -> GridInput {
+    match d {
+        GridInput::Zero => GridInput::Zero,
+        GridInput::Constant(v) => GridInput::Constant(v * s),
+        GridInput::Nodes(v) => GridInput::Nodes(v.iter().map(|x| x * s).collect()),
+    }
+}
+
 impl Oracle {
+    fn input(&self) -> &GridInput {
+        match self {
+            Oracle::Dense { d, .. } | Oracle::Structured { d, .. } => d,
+        }
+    }
+
+    /// The same solver with its known input times `s`.
+    fn scaled(self, s: f64) -> Self {
+        if s == 1.0 {
+            return self;
+        }
+        match self {
+            Oracle::Dense { d, steps } => Oracle::Dense {
+                d: scaled_input(&d, s),
+                steps,
+            },
+            Oracle::Structured { st, panels, d } => Oracle::Structured {
+                st,
+                panels,
+                d: scaled_input(&d, s),
+            },
+        }
+    }
+    /// The solve at λ from the *scaled* x0 (the oracle's d is scaled alike); `unscale2` turns
+    /// the scaled costs back into the problem's.
     fn solve(
         &self,
         sys: &MultiPlant,
         lambda: &[f64],
         x0: &DVector<f64>,
         horizon: f64,
+        unscale2: f64,
     ) -> Result<Column> {
         let motion: Result<Motion> = match self {
             Oracle::Dense { d, steps } => {
@@ -186,7 +237,7 @@ impl Oracle {
             Err(Error::Design { .. }) => None,
             Err(e) => return Err(e),
         };
-        let costs = match &motion {
+        let costs_s: Vec<f64> = match &motion {
             Some(mo) => sys
                 .plants
                 .iter()
@@ -204,7 +255,8 @@ impl Oracle {
         };
         Ok(Column {
             lambda: lambda.to_vec(),
-            costs,
+            costs: costs_s.iter().map(|h| h * unscale2).collect(),
+            costs_s,
             motion,
         })
     }
@@ -265,14 +317,19 @@ impl Search {
     /// Newton steps on the face of the best iterate's support, Jacobian by forward differences
     /// (each difference solve is itself a certified iterate). Returns Some(true) when converged,
     /// None when the face does not fit (one active plant, or the step leaves the simplex).
+    #[allow(clippy::too_many_arguments)]
     fn newton(
         &mut self,
         sys: &MultiPlant,
         x0: &DVector<f64>,
         horizon: f64,
+        unscale2: f64,
         oracle: &Oracle,
         max_it: usize,
     ) -> Result<Option<bool>> {
+        if !self.cols[self.best].finite() {
+            return Ok(None);
+        }
         let lam0 = self.history[self.best].lambda.clone();
         let act: Vec<usize> = (0..lam0.len()).filter(|&a| lam0[a] > 1e-7).collect();
         if act.len() < 2 {
@@ -281,7 +338,7 @@ impl Search {
         let na = act.len() - 1;
         let resid = |h: &[f64]| DVector::from_fn(na, |i, _| h[act[i + 1]] - h[act[0]]);
         let mut lam = lam0;
-        let mut f = resid(&self.history[self.best].costs);
+        let mut f = resid(&self.cols[self.best].costs_s);
         for _ in 0..4 {
             if self.history.len() + na + 1 > max_it {
                 return Ok(None);
@@ -293,11 +350,11 @@ impl Search {
                 let shift = if l[act[0]] > eps { eps } else { -eps };
                 l[act[j + 1]] += shift;
                 l[act[0]] -= shift;
-                let col = oracle.solve(sys, &l, x0, horizon)?;
+                let col = oracle.solve(sys, &l, x0, horizon, unscale2)?;
                 if !col.finite() {
                     return Ok(self.evaluate(col).then_some(true));
                 }
-                let fj = resid(&col.costs);
+                let fj = resid(&col.costs_s);
                 jac.set_column(j, &((fj - &f) / shift));
                 if self.evaluate(col) {
                     return Ok(Some(true));
@@ -317,11 +374,11 @@ impl Search {
             if project_simplex(&mut next).is_none() {
                 return Ok(None);
             }
-            let col = oracle.solve(sys, &next, x0, horizon)?;
+            let col = oracle.solve(sys, &next, x0, horizon, unscale2)?;
             if !col.finite() {
                 return Ok(self.evaluate(col).then_some(true));
             }
-            f = resid(&col.costs);
+            f = resid(&col.costs_s);
             lam = next;
             if self.evaluate(col) {
                 return Ok(Some(true));
@@ -385,7 +442,7 @@ fn master(sys: &MultiPlant, base: &Column, others: &[&Column]) -> Result<Vec<f64
         .motion
         .as_ref()
         .ok_or_else(|| Error::design("min-max master: the best iterate has no finite motion"))?;
-    let c_max = base.costs.iter().cloned().fold(0.0, f64::max);
+    let c_max = base.costs_s.iter().cloned().fold(0.0, f64::max);
     let sigma = if c_max > 0.0 && c_max.is_finite() {
         pow2(-(c_max.log2() / 2.0).round())
     } else {
@@ -424,7 +481,7 @@ fn master(sys: &MultiPlant, base: &Column, others: &[&Column]) -> Result<Vec<f64
             }
         }
     }
-    let costs_s: Vec<f64> = base.costs.iter().map(|h| h * sigma * sigma).collect();
+    let costs_s: Vec<f64> = base.costs_s.iter().map(|h| h * sigma * sigma).collect();
     if !(g.iter().all(|v| v.iter().all(|x| x.is_finite()))
         && w.iter().all(|m| m.iter().all(|x| x.is_finite()))
         && costs_s.iter().all(|h| h.is_finite()))
@@ -682,11 +739,27 @@ pub fn minmax_lq_with(
         best: 0,
         tol: opts.tol,
     };
+    // The search runs on x0 and d times a power of two that brings their largest entry near 1:
+    // exact (the motion is linear in (x0, d), the costs scale by its square), so ordinary
+    // designs are unchanged bit for bit, while |x0| = 1e150 neither overflows the costs of
+    // near-vertex iterates nor conditions the master differently from |x0| = 1.
+    let magnitude = x0
+        .iter()
+        .chain(input_values(oracle.input()))
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    let scale = if magnitude > 0.0 && magnitude.is_finite() {
+        pow2(-magnitude.log2().round())
+    } else {
+        1.0
+    };
+    let unscale2 = 1.0 / (scale * scale);
+    let x0_s = x0 * scale;
+    let oracle = oracle.scaled(scale);
     let mut lambda = vec![1.0 / nplants as f64; nplants];
     let mut converged = false;
     while st.history.len() < opts.max_iterations {
         crate::interrupt::poll_now()?;
-        if st.evaluate(oracle.solve(sys, &lambda, x0, horizon)?) {
+        if st.evaluate(oracle.solve(sys, &lambda, &x0_s, horizon, unscale2)?) {
             converged = true;
             break;
         }
@@ -694,7 +767,9 @@ pub fn minmax_lq_with(
         // λ* is where the active costs are equal, so Newton on `h_a − h_a0 = 0` over that face
         // converges quadratically where the master's duals stall at the solver's precision.
         if st.rel_gap() < 1e-4 && st.history.len() + 2 <= opts.max_iterations {
-            if let Some(done) = st.newton(sys, x0, horizon, &oracle, opts.max_iterations)? {
+            if let Some(done) =
+                st.newton(sys, &x0_s, horizon, unscale2, &oracle, opts.max_iterations)?
+            {
                 converged = done;
                 if done {
                     break;
@@ -702,7 +777,7 @@ pub fn minmax_lq_with(
             }
         }
         let bi = st.best;
-        if !st.cols[bi].finite() {
+        if !st.cols[bi].reportable() {
             return Err(overflow_error(&st.cols[bi], x0, sys, horizon));
         }
         let last = st.cols.last().expect("evaluated");
@@ -727,7 +802,7 @@ pub fn minmax_lq_with(
         lambda = if others.is_empty() {
             // One column: the master's multiplier sits on the worst plant.
             let mut l = vec![0.0; nplants];
-            l[argmax(&st.cols[bi].costs)] = 1.0;
+            l[argmax(&st.cols[bi].costs_s)] = 1.0;
             l
         } else {
             master(sys, &st.cols[bi], &others)?
@@ -741,7 +816,7 @@ pub fn minmax_lq_with(
         ..
     } = st;
     let bi = best;
-    if !cols[bi].finite() {
+    if !cols[bi].reportable() {
         return Err(overflow_error(&cols[bi], x0, sys, horizon));
     }
     let value = history[bi].upper;
@@ -773,7 +848,8 @@ pub fn minmax_lq_with(
             (sched.gain_table(), sched.residual)
         }
         Oracle::Structured { st, panels, d } => {
-            let sw = st.solve(&lam_best, panels, d, true)?;
+            // The search's d was scaled (exactly, by a power of two): the schedule's is not.
+            let sw = st.solve(&lam_best, panels, &scaled_input(d, 1.0 / scale), true)?;
             (sw.gain_table(horizon, fine), sw.residual)
         }
     };

@@ -656,9 +656,9 @@ pub const MIN_WINDOW_CONDITIONING: f64 = 1e-9;
 /// σ_min/σ_max over the min(rows, cols) singular values (0 for a zero or empty matrix).
 fn conditioning(m: &DMatrix<f64>) -> f64 {
     let sv = crate::linalg::singular_values(m);
-    let (lo, hi) = sv
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    let (lo, hi) = sv.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+        (lo.min(*v), hi.max(*v))
+    });
     if hi > 0.0 && hi.is_finite() {
         lo / hi
     } else {
