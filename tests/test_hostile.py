@@ -548,3 +548,166 @@ def test_mutated_controller_documents_are_named_errors(world: dict[str, Any]) ->
 def test_bad_configs_are_config_errors(text: str) -> None:
     with pytest.raises(oism.ConfigError):
         config.loads(text)
+
+
+# --- issue 13: numerical extremes, panics, non-finite results, bool arguments ---------------
+
+P_STABLE = oism.Plant([[0.0, 1.0], [-1.0, -1.0]], [[0.0], [1.0]], np.eye(2))
+P_UNSTABLE = oism.Plant([[0.0, 1.0], [0.5, -0.2]], 1.5 * np.array([[0.0], [1.0]]), np.eye(2))
+
+
+def _no_internal_error(e: BaseException) -> None:
+    assert "internal error" not in str(e) and "please report" not in str(e), str(e)
+
+
+def _valid_design(des: Any) -> None:
+    w = np.asarray(des.weights)
+    assert np.all(w >= 0) and w.sum() == pytest.approx(1.0)
+    for v in (des.value, des.lower_bound, des.gap, des.riccati_residual):
+        assert math.isfinite(v)
+    assert np.all(np.isfinite(des.costs))
+    assert des.lower_bound <= des.value and des.gap <= 1e-6 * max(1.0, abs(des.value))
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["two_plants_T1e3", "paper_T1e3", "paper_x0_1e150_T50", "paper_x0_1e6", "two_plants_T1e-300"],
+)
+def test_minmax_extremes_give_a_certified_design(case: str, capfd: pytest.CaptureFixture[str]) -> None:
+    """Issue 13 items 3, 7, 10: these panicked in the master ("tridiagonal decomposition of an
+    empty matrix"), failed with Clarabel's DualInfeasible, or returned an infinite residual."""
+    ex = oism.examples.paper()
+    system, x0, T = {
+        "two_plants_T1e3": (oism.MultiPlant([P_STABLE, P_UNSTABLE]), np.ones(4), 1e3),
+        "paper_T1e3": (ex.system, ex.x0, 1e3),
+        "paper_x0_1e150_T50": (ex.system, ex.x0 * 1e150, 50.0),
+        "paper_x0_1e6": (ex.system, ex.x0 * 1e6, ex.T),
+        "two_plants_T1e-300": (oism.MultiPlant([P_STABLE, P_UNSTABLE]), np.ones(4), 1e-300),
+    }[case]
+    des = oism.minmax_lq(system, x0, T)
+    _valid_design(des)
+    assert "panicked" not in capfd.readouterr().err
+
+
+def test_minmax_scale_of_x0_does_not_change_the_weights_without_d() -> None:
+    """With d = 0 the costs scale as |x0|² and λ* does not move: the search is scaled exactly.
+    (Below |x0| ~ 1e-4 the gap target tol·max(1, V*) is met at the first iterate.)"""
+    ex = oism.examples.paper()
+    system = oism.MultiPlant([oism.Plant(p.A, p.B, p.C) for p in ex.system.plants])
+    ref = oism.minmax_lq(system, ex.x0, ex.T)
+    for s in (1e6, 1e100, 1e150):
+        des = oism.minmax_lq(system, ex.x0 * s, ex.T)
+        np.testing.assert_allclose(des.weights, ref.weights, atol=1e-7)
+        assert des.value == pytest.approx(ref.value * s * s, rel=1e-8)
+
+
+@pytest.mark.parametrize("what", ["d", "x0_norm"])
+def test_minmax_beyond_the_float_range_is_a_named_error(what: str, capfd: pytest.CaptureFixture[str]) -> None:
+    """d = 1e300 (costs ~1e600): a DesignError saying what to change; x0 whose norm overflows:
+    an InvalidValueError named x0."""
+    ex = oism.examples.paper()
+    if what == "d":
+        plants = [oism.Plant(p.A, p.B, p.C, d=np.full(p.n, 1e300)) for p in ex.system.plants]
+        args: tuple[Any, ...] = (oism.MultiPlant(plants), ex.x0, ex.T)
+    else:
+        args = (ex.system, ex.x0 * 1e160, ex.T)
+    with pytest.raises(oism.DesignError if what != "x0_norm" else oism.InvalidValueError) as info:
+        oism.minmax_lq(*args)
+    _no_internal_error(info.value)
+    if what == "x0_norm":
+        assert info.value.name == "x0"  # type: ignore[attr-defined]
+    else:
+        assert "scale x0 and d down" in str(info.value)
+    assert "panicked" not in capfd.readouterr().err
+
+
+def test_finite_horizon_lq_extremes_are_finite_or_named() -> None:
+    lq = oism.finite_horizon_lq([[0.0]], [[1.0]], [[1.0]], 1, 1e-300, G=[[1.0]])
+    assert math.isfinite(lq.residual) and lq.residual <= 1.0
+    big = oism.finite_horizon_lq(A, B, np.eye(2), 1, 0.3, d=[1e200] * 2)
+    assert math.isfinite(big.residual)
+    with pytest.raises(oism.DesignError, match="scale x0 and d down"):
+        big.cost(np.ones(2))
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda a: oism.Constant(a),
+        lambda a: oism.Sine(a),
+        lambda a: oism.TanhState(a),
+        lambda a: oism.RandomBounded(a),
+        lambda a: oism.Sines([oism.Sine(a), oism.Sine(a)]),
+        lambda a: oism.Constant([a, -a]),
+    ],
+)
+def test_gamma_bounds_are_finite_or_named(make: Callable[[float], Any]) -> None:
+    g = make(1e200)
+    m = 2
+    b = g.bound(m)
+    assert math.isfinite(b) and b >= 1e200
+    huge = make(1.5e308)
+    with pytest.raises(oism.InvalidValueError) as info:
+        huge.bound(m)
+    assert info.value.name == "amplitude"
+
+
+def test_cost_relative_error_is_none_when_the_designed_cost_is_zero() -> None:
+    system = oism.MultiPlant([P_STABLE, P_UNSTABLE])
+    des = oism.minmax_lq(system, np.zeros(4), 2.0)
+    assert des.value == 0.0
+    tr = oism.simulate(oism.Controller(des, dt=1e-3), np.zeros(4), T=2.0)
+    s = tr.summary()
+    assert s["cost_rel_error"] is None and s["worst_cost_rel_error"] is None
+    cost = next(c for c in s["checks"] if c["name"] == "cost")
+    assert cost["passed"] is None
+
+
+@pytest.mark.parametrize("arg, value", [("full_state", 1), ("full_state", "yes"), ("noise", "x")])
+def test_wrong_types_of_simulate_arguments_name_them(world: dict[str, Any], arg: str, value: Any) -> None:
+    with pytest.raises(TypeError, match=f"`{arg}`"):
+        oism.simulate(world["ctrl"], world["x0"], T=0.005, **{arg: value})
+
+
+def test_wrong_type_of_smooth_names_it() -> None:
+    with pytest.raises(TypeError, match="`smooth`"):
+        oism.RandomBounded(1.0, smooth=1)
+
+
+def test_a_barely_observable_plant_warns_with_the_figure() -> None:
+    """Issue 13 item 9: C = [[1e-8, 0, 0], [0, 0, 1]] beside a normal plant."""
+    ex = oism.examples.paper()
+    pl = ex.system.plants
+    weak = oism.Plant([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1e-3, -2.0, -3.0]], pl[0].B, [[1e-8, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    system = oism.MultiPlant([weak, pl[1]])
+    des = oism.minmax_lq(system, ex.x0[:6], ex.T)
+    with pytest.warns(oism.ConditioningWarning, match=r"σ_min/σ_max = \d\.\d+e-\d+"):
+        ctrl = oism.Controller(des, q=1.0, mu=2.0, dt=1e-3)
+    assert ctrl.gains["h_conditioning"] < 1e-6
+    assert any("poorly conditioned" in w for w in ctrl.gains["warnings"])
+
+
+def test_a_well_conditioned_design_does_not_warn(world: dict[str, Any]) -> None:
+    import warnings
+
+    ex = oism.examples.paper()
+    des = oism.minmax_lq(ex.system, ex.x0, ex.T)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", oism.OismWarning)
+        ctrl = oism.Controller(des, q=1.0, mu=2.0, dt=1e-3)
+    assert ctrl.gains["warnings"] == [] and ctrl.gains["h_conditioning"] > 1e-3
+
+
+def test_gamma_beyond_q_is_flagged_by_the_runs_own_checks() -> None:
+    """Issue 13 item 9: γ of 1e8 against a controller tuned for q = 1 (simulate and a replayed
+    sweep run) fails `gamma_within_q`."""
+    ex = oism.examples.paper()
+    ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), q=1.0, mu=2.0, dt=1e-3)
+    runs = [
+        oism.simulate(ctrl, ex.x0, oism.Constant(1e8), T=1.0),
+        _oism.replay_run(ctrl, 3, seed=1, mu=2.0, q=1e8, T=1.0, record_every=100),
+    ]
+    for tr in runs:
+        checks = {c["name"]: c for c in tr.summary()["checks"]}
+        assert checks["gamma_within_q"]["passed"] is False
+        assert checks["gamma_within_q"]["value"] > 1e7 and checks["gamma_within_q"]["threshold"] == 1.0
