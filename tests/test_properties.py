@@ -606,12 +606,67 @@ def test_sweeps(loop_world: dict[str, Any], ids: list[int], seed: int, mu: float
     bad(oism.InvalidValueError, "run_ids[0]", oism._oism.sweep_runs, ctrl, [-1], **spec)
 
 
+# --- extreme scales (issue 13) --------------------------------------------------------------------
+
+
+def extreme(f: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """A call at an extreme scale: a finite result, or a named oism error that is not a caught
+    panic ("internal error ... please report it")."""
+    CALLS["either"] += 1
+    try:
+        out = f(*args, **kwargs)
+    except oism.OismError as e:
+        assert "internal error" not in str(e), str(e)
+        if isinstance(e, (oism.InvalidValueError, oism.ShapeError)):
+            assert e.name, str(e)
+        return None
+    _finite(out, getattr(f, "__name__", "result"))
+    return out
+
+
+@fast(40)
+@given(
+    sysdata=small_system(),
+    x0exp=st.integers(-300, 300),
+    dexp=st.one_of(st.none(), st.integers(-300, 300)),
+    Texp=st.one_of(st.integers(-300, 0), st.sampled_from([1, 2, 3])),
+    amp=st.integers(-300, 308),
+)
+def test_extreme_scales(
+    sysdata: tuple[list[dict[str, Any]], np.ndarray], x0exp: int, dexp: Optional[int], Texp: int, amp: int
+) -> None:
+    """x0, d, T and γ amplitudes over the whole float range: designs are certified and
+    finite, or a named error; bounds are finite or a named error; never a panic."""
+    RAN.add("extremes")
+    plants_data, R = sysdata
+    if dexp is not None:
+        plants_data = [_with(d, d=np.full(np.asarray(d["A"]).shape[0], 10.0**dexp)) for d in plants_data]
+    plants = [good(oism.Plant, **d) for d in plants_data]
+    system = either(oism.MultiPlant, plants, R)
+    if system is not None:
+        x0 = np.linspace(-1.0, 1.0, system.n) * 10.0**x0exp
+        des = extreme(oism.minmax_lq, system, x0, 10.0**Texp, max_iterations=60)
+        if des is not None:
+            assert abs(des.weights.sum() - 1.0) < 1e-9 and (des.weights >= 0).all()
+            assert 0.0 <= des.gap <= 1e-6 * max(1.0, des.value)
+    a = 10.0**amp if amp < 308 else 1.5e308
+    gammas = [(oism.Constant(a), 1), (oism.Constant(a), 2), (oism.Sine([a, -a]), 2), (oism.TanhState(a), 3),
+              (oism.Sines([oism.Sine(a)] * 3), 1)]
+    for g, m in gammas:
+        try:
+            b = g.bound(m)
+        except oism.InvalidValueError as e:
+            assert e.name == "amplitude"
+            continue
+        assert math.isfinite(b) and b >= abs(a) * 0.999
+
+
 # --- the count -------------------------------------------------------------------------------------
 
 
 def test_zz_at_least_ten_thousand_calls() -> None:
     """Runs last (file order): a full run of this file made >= 10 000 checked calls."""
-    expected = {"plants", "designs", "lq", "gamma", "loop", "controllers", "json", "sweeps"}
+    expected = {"plants", "designs", "lq", "gamma", "loop", "controllers", "json", "sweeps", "extremes"}
     if RAN != expected:
         pytest.skip(f"only part of the file ran ({sorted(RAN)}); the count is checked on a full run")
     total = sum(CALLS.values())
