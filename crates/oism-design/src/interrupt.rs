@@ -75,13 +75,17 @@ fn install<T>(ctx: Context, f: impl FnOnce() -> T) -> T {
 }
 
 /// Runs `f` with `check` installed on this thread: [`poll`] inside it fails with
-/// [`Error::Interrupted`] within [`INTERVAL`] (plus one loop step) of the check returning true.
+/// [`Error::Interrupted`] within [`INTERVAL`] (plus [`STRIDE`] loop steps) of the check
+/// returning true; the first check runs at the first look at the clock.
 pub fn with_check<T>(check: Check, f: impl FnOnce() -> T) -> T {
     install(
         Context {
             check: Some(check),
             stop: Arc::new(AtomicBool::new(false)),
-            last: Instant::now(),
+            // Due at once: the first clock look (after STRIDE polls) runs the check.
+            last: Instant::now()
+                .checked_sub(INTERVAL)
+                .unwrap_or_else(Instant::now),
             ticks: 0,
         },
         f,
@@ -171,6 +175,11 @@ pub fn parallel<T: Send>(f: impl FnOnce(&Worker) -> Result<T> + Send) -> Result<
         None => return f(&Worker(None)),
         Some(cs) => cs,
     };
+    // Checked once before any work, as a loop's first clock look would.
+    if stop.load(Ordering::Relaxed) || check() {
+        stop.store(true, Ordering::Relaxed);
+        return Err(Error::Interrupted);
+    }
     let worker = Worker(Some(stop.clone()));
     let out = std::thread::scope(|s| {
         let h = s.spawn(|| worker.run(|| f(&worker)));

@@ -187,15 +187,15 @@ impl Oracle {
             },
         }
     }
-    /// The solve at λ from the *scaled* x0 (the oracle's d is scaled alike); `unscale2` turns
-    /// the scaled costs back into the problem's.
+    /// The solve at λ from the *scaled* x0 (the oracle's d is scaled alike); `unscale` (the
+    /// inverse of the scale) turns the scaled costs back into the problem's, `h·unscale²`.
     fn solve(
         &self,
         sys: &MultiPlant,
         lambda: &[f64],
         x0: &DVector<f64>,
         horizon: f64,
-        unscale2: f64,
+        unscale: f64,
     ) -> Result<Column> {
         let motion: Result<Motion> = match self {
             Oracle::Dense { d, steps } => {
@@ -255,7 +255,9 @@ impl Oracle {
         };
         Ok(Column {
             lambda: lambda.to_vec(),
-            costs: costs_s.iter().map(|h| h * unscale2).collect(),
+            // In two factors: unscale² alone may overflow where h·unscale² does not, and
+            // 0·∞ would be NaN.
+            costs: costs_s.iter().map(|h| h * unscale * unscale).collect(),
             costs_s,
             motion,
         })
@@ -323,7 +325,7 @@ impl Search {
         sys: &MultiPlant,
         x0: &DVector<f64>,
         horizon: f64,
-        unscale2: f64,
+        unscale: f64,
         oracle: &Oracle,
         max_it: usize,
     ) -> Result<Option<bool>> {
@@ -350,7 +352,7 @@ impl Search {
                 let shift = if l[act[0]] > eps { eps } else { -eps };
                 l[act[j + 1]] += shift;
                 l[act[0]] -= shift;
-                let col = oracle.solve(sys, &l, x0, horizon, unscale2)?;
+                let col = oracle.solve(sys, &l, x0, horizon, unscale)?;
                 if !col.finite() {
                     return Ok(self.evaluate(col).then_some(true));
                 }
@@ -374,7 +376,7 @@ impl Search {
             if project_simplex(&mut next).is_none() {
                 return Ok(None);
             }
-            let col = oracle.solve(sys, &next, x0, horizon, unscale2)?;
+            let col = oracle.solve(sys, &next, x0, horizon, unscale)?;
             if !col.finite() {
                 return Ok(self.evaluate(col).then_some(true));
             }
@@ -752,14 +754,14 @@ pub fn minmax_lq_with(
     } else {
         1.0
     };
-    let unscale2 = 1.0 / (scale * scale);
+    let unscale = 1.0 / scale;
     let x0_s = x0 * scale;
     let oracle = oracle.scaled(scale);
     let mut lambda = vec![1.0 / nplants as f64; nplants];
     let mut converged = false;
     while st.history.len() < opts.max_iterations {
         crate::interrupt::poll_now()?;
-        if st.evaluate(oracle.solve(sys, &lambda, &x0_s, horizon, unscale2)?) {
+        if st.evaluate(oracle.solve(sys, &lambda, &x0_s, horizon, unscale)?) {
             converged = true;
             break;
         }
@@ -768,7 +770,7 @@ pub fn minmax_lq_with(
         // converges quadratically where the master's duals stall at the solver's precision.
         if st.rel_gap() < 1e-4 && st.history.len() + 2 <= opts.max_iterations {
             if let Some(done) =
-                st.newton(sys, &x0_s, horizon, unscale2, &oracle, opts.max_iterations)?
+                st.newton(sys, &x0_s, horizon, unscale, &oracle, opts.max_iterations)?
             {
                 converged = done;
                 if done {

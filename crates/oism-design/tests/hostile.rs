@@ -190,3 +190,149 @@ fn badly_scaled_data_is_a_named_error_not_a_hang() {
         start.elapsed()
     );
 }
+
+/// The two plants of issue 13 (the second unstable under a control that ignores it).
+fn two_plants(d: KnownInput) -> MultiPlant {
+    let a1 = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -1.0, -1.0]);
+    let a2 = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.5, -0.2]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    let c = DMatrix::<f64>::identity(2, 2);
+    let p1 = Plant::new(a1, b.clone(), c.clone(), None, None, d.clone()).unwrap();
+    let p2 = Plant::new(a2, &b * 1.5, c, None, None, d).unwrap();
+    MultiPlant::new(vec![p1, p2], DMatrix::identity(1, 1)).unwrap()
+}
+
+fn certified(des: &oism_design::MinMaxDesign) {
+    let s: f64 = des.weights.iter().sum();
+    assert!((s - 1.0).abs() < 1e-9 && des.weights.iter().all(|w| *w >= 0.0));
+    for v in [des.value, des.lower_bound, des.gap, des.riccati_residual] {
+        assert!(v.is_finite(), "{des:?}");
+    }
+    assert!(des.gap <= 1e-6 * des.value.abs().max(1.0));
+}
+
+/// Issue 13 item 3: iterates whose motion overflows (the unweighted unstable plant over
+/// T = 1e3, x0·1e150) used to reach the master as NaN and panic in its eigen-decomposition.
+#[test]
+fn minmax_survives_overflowing_iterates() {
+    let opts = MinMaxOptions::default();
+    let sys = two_plants(KnownInput::Zero);
+    certified(&minmax_lq(&sys, &DVector::from_element(4, 1.0), 1e3, &opts).unwrap());
+    let paper = examples::paper_system();
+    let x0 = examples::paper_x0();
+    certified(&minmax_lq(&paper, &x0, 1e3, &opts).unwrap());
+    let big = minmax_lq(&paper, &(&x0 * 1e150), 50.0, &opts).unwrap();
+    certified(&big);
+    // 1e6·x0 made Clarabel report DualInfeasible before the master was normalised.
+    certified(&minmax_lq(&paper, &(&x0 * 1e6), examples::PAPER_T, &opts).unwrap());
+    // T = 1e-300: the residual was +∞ (finite differences over steps of 1e-302).
+    certified(&minmax_lq(&sys, &DVector::from_element(4, 1.0), 1e-300, &opts).unwrap());
+}
+
+#[test]
+fn minmax_beyond_the_float_range_says_what_to_change() {
+    let sys = two_plants(KnownInput::Constant(DVector::from_element(2, 1e300)));
+    match minmax_lq(
+        &sys,
+        &DVector::from_element(4, 1.0),
+        5.0,
+        &MinMaxOptions::default(),
+    ) {
+        Err(Error::Design { message }) => {
+            assert!(message.contains("scale x0 and d down"), "{message}");
+            assert!(!message.contains("internal error"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn residual_and_gamma_bounds_stay_finite() {
+    let one = DMatrix::<f64>::identity(1, 1);
+    let lq =
+        finite_horizon_lq(&one, &one, &one, &one, 1e-300, &one, GridInput::Zero, None).unwrap();
+    assert!(
+        lq.residual.is_finite() && lq.residual <= 1.0,
+        "{}",
+        lq.residual
+    );
+    use oism_design::simulate::Amplitude;
+    assert_eq!(Amplitude::Scalar(1e200).norm(1), 1e200);
+    assert!((Amplitude::Vector(vec![1e200, -1e200]).norm(2) / 1e200 - 2f64.sqrt()).abs() < 1e-15);
+    assert_eq!(
+        Gamma::Constant(Amplitude::Scalar(1e200)).bound(4),
+        Some(2e200)
+    );
+}
+
+/// Issue 13 item 1: a cancellation check installed around long work stops it with
+/// `Error::Interrupted` (simulate, the Riccati sweep, min-max, the tuning, a sweep).
+#[test]
+fn long_work_stops_when_its_check_says_so() {
+    use oism_design::interrupt::with_check;
+    use std::sync::Arc;
+    let stop = || -> oism_design::interrupt::Check { Arc::new(|| true) };
+    let paper = examples::paper_system();
+    let x0 = examples::paper_x0();
+    let opts = MinMaxOptions::default();
+    let r = with_check(stop(), || minmax_lq(&paper, &x0, examples::PAPER_T, &opts));
+    assert!(matches!(r, Err(Error::Interrupted)), "{r:?}");
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -1.0, -1.0]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    let i2 = DMatrix::<f64>::identity(2, 2);
+    let r = with_check(stop(), || {
+        finite_horizon_lq(
+            &a,
+            &b,
+            &i2,
+            &DMatrix::identity(1, 1),
+            5.0,
+            &i2,
+            GridInput::Zero,
+            None,
+        )
+    });
+    assert!(matches!(r, Err(Error::Interrupted)));
+    let des = minmax_lq(&paper, &x0, examples::PAPER_T, &opts).unwrap();
+    let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-3);
+    let r = with_check(stop(), || spec.from_design(&des));
+    assert!(matches!(r, Err(Error::Interrupted)));
+    let (ctrl, _) = spec.from_design(&des).unwrap();
+    let r = with_check(stop(), || {
+        simulate_with(
+            &ctrl,
+            x0.as_slice(),
+            &Gamma::sine(1.0, 1.0, 0.0),
+            &SimOptions::default(),
+        )
+    });
+    assert!(matches!(r, Err(Error::Interrupted)));
+    let weights = oism_design::CostWeights::from_system(&paper, Some(&des));
+    let sweep_spec = oism_design::sweep::SweepSpec {
+        seed: 1,
+        x0: oism_design::sweep::X0Dist::Ball { mu: 1.0 },
+        gamma: oism_design::sweep::GammaDist::RandomSines {
+            q: 1.0,
+            k: 2,
+            omega_min: 0.5,
+            omega_max: 2.0,
+        },
+        horizon: Some(0.5),
+        settle_time: None,
+    };
+    let r = with_check(stop(), || {
+        oism_design::sweep::sweep(&ctrl, &weights, &sweep_spec, &[0, 1, 2, 3])
+    });
+    assert!(matches!(r, Err(Error::Interrupted)), "{r:?}");
+    // Without a check the same calls succeed.
+    assert!(simulate_with(
+        &ctrl,
+        x0.as_slice(),
+        &Gamma::sine(1.0, 1.0, 0.0),
+        &SimOptions {
+            horizon: Some(0.1),
+            ..Default::default()
+        }
+    )
+    .is_ok());
+}
