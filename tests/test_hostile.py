@@ -20,6 +20,7 @@ import inspect
 import json
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -681,8 +682,10 @@ def test_a_barely_observable_plant_warns_with_the_figure() -> None:
     weak = oism.Plant([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1e-3, -2.0, -3.0]], pl[0].B, [[1e-8, 0.0, 0.0], [0.0, 0.0, 1.0]])
     system = oism.MultiPlant([weak, pl[1]])
     des = oism.minmax_lq(system, ex.x0[:6], ex.T)
-    with pytest.warns(oism.ConditioningWarning, match=r"σ_min/σ_max = \d\.\d+e-\d+"):
+    with pytest.warns(oism.ConditioningWarning) as record:
         ctrl = oism.Controller(des, q=1.0, mu=2.0, dt=1e-3)
+    messages = [str(w.message) for w in record]
+    assert any(re.search(r"H is poorly conditioned: σ_min/σ_max = \d\.\d+e-\d+", m) for m in messages), messages
     assert ctrl.gains["h_conditioning"] < 1e-6
     assert any("poorly conditioned" in w for w in ctrl.gains["warnings"])
 

@@ -92,8 +92,10 @@ def test_output_noise_is_seeded_and_checked(ctrl: oism.Controller, des: oism.Min
 
 def test_t_c_and_noise_are_designed_and_overridable(des: oism.MinMaxDesign) -> None:
     quiet = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5).gains
-    noisy = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"noise": 1e-3}).gains
+    with pytest.warns(oism.ConditioningWarning, match="miss its target"):
+        noisy = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"noise": 1e-3}).gains
     assert noisy["noise"] == 1e-3 and noisy["predicted_error"] > quiet["predicted_error"]
+    assert noisy["t_c_meets_target"] is False and noisy["warnings"]
     assert noisy["t_c"] >= quiet["t_c"]
     assert quiet["t_c_meets_target"] and "shortest" in quiet["t_c_rule"]
     given = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"t_c": 0.03}).gains
