@@ -98,7 +98,7 @@ fn look(ctx: &mut Context, now: bool) -> Result<()> {
     }
     if let Some(check) = &ctx.check {
         ctx.ticks = ctx.ticks.wrapping_add(1);
-        if !now && ctx.ticks % STRIDE != 0 {
+        if !now && !ctx.ticks.is_multiple_of(STRIDE) {
             return Ok(());
         }
         let t = Instant::now();

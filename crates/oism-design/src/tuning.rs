@@ -1127,14 +1127,14 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         _ => (norm2(&sys.h_pinv), conditioning(&sys.h)),
     };
     let mut warnings = vec![];
-    if !(h_conditioning >= MIN_CONDITIONING) {
+    if h_conditioning.is_nan() || h_conditioning < MIN_CONDITIONING {
         warnings.push(format!(
             "the observability stack H is poorly conditioned: σ_min/σ_max = {h_conditioning:.3e} < {MIN_CONDITIONING:.0e} (|H⁺| = {h_pinv_norm:.3e}, l = {l}): a direction of the state barely reaches the outputs, so rounding and noise enter the estimate amplified by ~{:.1e}; improve C (measure that direction) or rescale the states",
             1.0 / h_conditioning.max(f64::MIN_POSITIVE)
         ));
     }
     if let Some(w) = &ft {
-        if !(w.conditioning >= MIN_WINDOW_CONDITIONING) {
+        if w.conditioning.is_nan() || w.conditioning < MIN_WINDOW_CONDITIONING {
             warnings.push(format!(
                 "the finite-time observer's window is poorly conditioned: σ_min/σ_max of its output map = {:.3e} < {MIN_WINDOW_CONDITIONING:.0e} (noise gain ‖N‖_F = {:.3e}); the estimate amplifies output noise and model error by that much",
                 w.conditioning, w.noise_gain
