@@ -35,7 +35,11 @@ def run() -> Dict[str, Any]:
     # The paper's realisation: constant gains, no designed t_c (the 0.05 T stand-in).
     paper_ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains="paper")
     paper_traj = oism.simulate(paper_ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0), T=1.0)
-    return dict(ex=ex, des=des, ctrl=ctrl, traj=traj, full=full, paper_ctrl=paper_ctrl, paper_traj=paper_traj)
+    # The automatic gains with the paper's discontinuous u1 (the default is a boundary layer).
+    unit_ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains={"u1": "unit"})
+    unit_traj = oism.simulate(unit_ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0), T=1.0)
+    return dict(ex=ex, des=des, ctrl=ctrl, traj=traj, full=full, paper_ctrl=paper_ctrl, paper_traj=paper_traj,
+                unit_ctrl=unit_ctrl, unit_traj=unit_traj)
 
 
 def all_figures(r: Dict[str, Any]) -> List[Tuple[str, Any]]:
@@ -192,8 +196,15 @@ def test_design_gap_is_floored_and_bars_have_a_legend(run: Dict[str, Any]) -> No
 
 def test_s_figure_explains_the_start(run: Dict[str, Any]) -> None:
     """The reference is β(t)·dt from the controller; the first samples sit at β(0)·dt, far above
-    the later level, and the figure says why (β is large while x̂ converges)."""
+    the later level, and the figure says why (β is large while x̂ converges). With the default
+    boundary layer |s| stays well inside β·dt and the figure makes no such claim."""
     traj, ctrl = run["traj"], run["ctrl"]
+    s = np.abs(np.asarray(traj.s)).ravel()
+    fig = plots.fig_s(traj, pyplot=False, ctrl=ctrl)
+    assert not any("β(0)·dt" in c.get_text() for c in fig.axes[0].texts)
+    assert "β(0)·dt" not in plots.s_caption(traj, ctrl)
+    assert s.max() <= ctrl.gains["beta"]["table"]["values"][0] * ctrl.dt
+    traj, ctrl = run["unit_traj"], run["unit_ctrl"]
     s = np.abs(np.asarray(traj.s)).ravel()
     t = np.asarray(traj.t)
     t_c = ctrl.gains["t_c"]
@@ -207,6 +218,7 @@ def test_s_figure_explains_the_start(run: Dict[str, Any]) -> None:
     assert early > 3 * np.median(s[t > 2 * t_c])
     texts = [c.get_text() for c in ax.texts]
     assert any("β(0)·dt" in x and "converged" in x for x in texts), texts
+    assert "β(0)·dt" in plots.s_caption(traj, ctrl)
 
 
 def test_glossary_covers_every_reported_key(tmp_path: Path) -> None:
@@ -248,8 +260,10 @@ def test_no_hint_names_a_pypi_package_that_does_not_exist() -> None:
 
 
 def test_s_caption_follows_the_run(run: Dict[str, Any]) -> None:
-    """The caption says β starts high only when it does (auto gains), not for constant gains."""
-    auto = plots.s_caption(run["traj"], run["ctrl"])
+    """The caption says β starts high only when it does and |s| shows it (auto gains with the
+    discontinuous u1), not for constant gains nor inside the default boundary layer."""
+    auto = plots.s_caption(run["unit_traj"], run["unit_ctrl"])
     paper = plots.s_caption(run["paper_traj"], run["paper_ctrl"])
     assert "β(0)·dt" in auto and "starts high" in auto
+    assert "starts high" not in plots.s_caption(run["traj"], run["ctrl"])
     assert "starts high" not in paper and "may cross β(t)·dt" in paper

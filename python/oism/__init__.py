@@ -17,12 +17,14 @@ from . import _oism
 from ._errors import (
     AssumptionError,
     CheckpointWarning,
+    ConditioningWarning,
     ConfigError,
     DesignError,
     DivergenceError,
     InvalidValueError,
     OismError,
     OismValueError,
+    OismWarning,
     ShapeError,
 )
 from ._oism import (
@@ -76,6 +78,8 @@ __all__ = [
     "ConfigError",
     "CheckpointWarning",
     "MAX_FILE_BYTES",
+    "OismWarning",
+    "ConditioningWarning",
     "sweep",
     "replay",
     "Ball",

@@ -19,6 +19,8 @@ __all__ = [
     "DivergenceError",
     "ConfigError",
     "CheckpointWarning",
+    "OismWarning",
+    "ConditioningWarning",
 ]
 
 
@@ -266,7 +268,39 @@ class ConfigError(OismError, ValueError):
         super().__init__(message, key=key, path=path, problem=problem)
 
 
-class CheckpointWarning(UserWarning):
+class OismWarning(UserWarning):
+    """Base class of the warnings oism issues (``warnings.warn``).
+
+    Parameters
+    ----------
+    message : str
+
+    Examples
+    --------
+    >>> issubclass(oism.CheckpointWarning, oism.OismWarning)
+    True
+    """
+
+
+class ConditioningWarning(OismWarning):
+    """The tuning found the estimate poorly conditioned: the observability stack H or the
+    finite-time observer's window has a small σ_min/σ_max, or the estimate is predicted to miss
+    its target. Issued by :class:`oism.Controller`; the message states the figure (the same
+    text is in ``Controller.gains["warnings"]``).
+
+    Parameters
+    ----------
+    message : str
+        What is poorly conditioned, with the figure.
+
+    Examples
+    --------
+    >>> issubclass(oism.ConditioningWarning, oism.OismWarning)
+    True
+    """
+
+
+class CheckpointWarning(OismWarning):
     """A sweep checkpoint part failed its checks on resume (checksum, identity, contents, or
     its writer was interrupted before recording it); its runs are recomputed. The message names
     the part and what is wrong with it.

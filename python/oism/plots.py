@@ -546,15 +546,15 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
                                   label=r"$t < t_c$: $\hat x$ converging" if _t_c_designed(traj)
                                   else r"$t < t_c$ = 0.05 T"))
     # The first samples: |s| ≈ β(0) dt, far above the later level when β is raised at the start.
-    if beta_t is not None and tc is not None and np.any(t > 2 * tc):
-        early, later = float(np.max(beta_t[t <= tc])), float(np.median(beta_t[t > 2 * tc]))
-        if early > 2 * later:
-            k0 = int(np.nanargmax(np.where(t <= tc, s.max(axis=1), np.nan)))
-            ax.annotate(f"t ≈ 0: |s| ≈ β(0)·dt = {early:.1e}: β(0) is {early / later:.1f}× its later level,\n"
-                        f"covering the estimation error before $\\hat x$ has converged ($t_c$ = {tc:.3g} s)",
-                        xy=(float(t[k0]), float(s[k0].max())), xytext=(0.12, 0.97),
-                        textcoords="axes fraction", va="top", fontsize="small",
-                        arrowprops=dict(arrowstyle="->", lw=0.8))
+    high = _high_start(t, s, beta_t, tc)
+    if high is not None:
+        early, later = high
+        k0 = int(np.nanargmax(np.where(t <= tc, s.max(axis=1), np.nan)))
+        ax.annotate(f"t ≈ 0: |s| ≈ β(0)·dt = {early:.1e}: β(0) is {early / later:.1f}× its later level,\n"
+                    f"covering the estimation error before $\\hat x$ has converged ($t_c$ = {tc:.3g} s)",
+                    xy=(float(t[k0]), float(s[k0].max())), xytext=(0.12, 0.97),
+                    textcoords="axes fraction", va="top", fontsize="small",
+                    arrowprops=dict(arrowstyle="->", lw=0.8))
     ax.set_ylim(top=top * 30.0)  # room above the data for the annotation
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel(r"$|s_j(t)|$ (log scale)")
@@ -755,13 +755,26 @@ def plot_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
     return fig_design(des, pyplot=pyplot)
 
 
+def _high_start(t: np.ndarray, s: np.ndarray, beta_dt: Optional[np.ndarray], tc: Optional[float]) -> Optional[Tuple[float, float]]:
+    """``(β(0)·dt, later median β·dt)`` when β starts more than twice its later level and |s|
+    reaches about β(0)·dt before t_c (the unit law: |s| ≈ β dt; a boundary layer keeps |s|
+    well inside, and then there is nothing to explain); else None."""
+    if beta_dt is None or tc is None or not np.any(t > 2 * tc) or not np.any(t <= tc):
+        return None
+    early, later = float(np.max(beta_dt[t <= tc])), float(np.median(beta_dt[t > 2 * tc]))
+    if early > 2 * later and float(np.max(s[t <= tc])) >= 0.5 * early:
+        return early, later
+    return None
+
+
 def s_caption(traj: Any, ctrl: Any = None) -> str:
     """The caption of :func:`fig_s`: why |s| can exceed β·dt, from the run's own β(t)."""
     text = "|s(t)| on a log scale: s(0) = 0 (no reaching phase) and |s| = O(β dt)"
     t = np.asarray(traj.t, dtype=float)
     b = _profile_at(dict(getattr(ctrl, "gains", None) or {}).get("beta"), t) if ctrl is not None else None
     tc = _t_c(traj)
-    if b is not None and tc is not None and np.any(t > 2 * tc) and b[t <= tc].max() > 2 * np.median(b[t > 2 * tc]):
+    s = np.abs(_as2d(np.asarray(traj.s, dtype=float)))
+    if _high_start(t, s, None if b is None else b * float(ctrl.dt), tc) is not None:
         text += (". At t ≈ 0 |s| ≈ β(0)·dt, higher than later because β(t) starts high to cover the "
                  "estimation error before the estimate has converged")
     return text + ("; within one sample s also drifts by (|γ| + |GCA(x − x̂)|)·dt, so |s| may cross β(t)·dt")

@@ -83,9 +83,14 @@ impl Amplitude {
             Amplitude::Vector(v) => v[i],
         }
     }
-    /// The Euclidean norm of the per-channel amplitudes over m channels.
+    /// The Euclidean norm of the per-channel amplitudes over m channels (scaled by the largest,
+    /// so `1e200` gives `1e200·√m`, not an overflow; +∞ only when the norm itself is beyond the
+    /// float range).
     pub fn norm(&self, m: usize) -> f64 {
-        (0..m).map(|i| self.get(i).powi(2)).sum::<f64>().sqrt()
+        match self {
+            Amplitude::Scalar(a) => a.abs() * (m as f64).sqrt(),
+            Amplitude::Vector(v) => crate::linalg::safe_norm_vec(&v[..m.min(v.len())]),
+        }
     }
     fn validate(&self, name: &str, m: usize) -> Result<()> {
         match self {
@@ -687,9 +692,9 @@ pub struct Summary {
     pub designed_costs: Option<Vec<f64>>,
     /// Designed value.
     pub designed_value: Option<f64>,
-    /// achieved/designed − 1 per plant.
+    /// achieved/designed − 1 per plant (None when a designed cost is 0, or not finite).
     pub cost_rel_error: Option<Vec<f64>>,
-    /// worst achieved / designed value − 1.
+    /// worst achieved / designed value − 1 (None when the designed value is 0, or not finite).
     pub worst_cost_rel_error: Option<f64>,
     /// ½ ∫ u0'R u0 dt (if weights were given): the control energy the design's functional
     /// charges, and the one inside `costs`.
@@ -938,6 +943,7 @@ pub fn simulate_with(
     let mut err = vec![0.0; n];
 
     for j in 0..=steps {
+        crate::interrupt::poll()?;
         let t = j as f64 * dt;
         if j == 0 {
             y.copy_from_slice(&y0);
@@ -1096,11 +1102,16 @@ pub fn simulate_with(
     if let (Some(w), None) = (&opts.costs, &tr.diverged) {
         let worst = running.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         sm.worst_cost = Some(worst);
+        // A relative error needs a designed cost > 0 (x0 = 0 and d = 0 design costs of 0):
+        // None otherwise, never ±∞ or NaN.
         if let Some(des) = &w.designed {
-            sm.cost_rel_error = Some(running.iter().zip(des).map(|(a, b)| a / b - 1.0).collect());
+            let rel: Vec<f64> = running.iter().zip(des).map(|(a, b)| a / b - 1.0).collect();
+            if des.iter().all(|b| *b > 0.0) && rel.iter().all(|r| r.is_finite()) {
+                sm.cost_rel_error = Some(rel);
+            }
         }
         if let Some(v) = w.designed_value {
-            sm.worst_cost_rel_error = Some(worst / v - 1.0);
+            sm.worst_cost_rel_error = Some(worst / v - 1.0).filter(|r| v > 0.0 && r.is_finite());
         }
         let (e0, e) = (0.5 * effort_u0, 0.5 * effort_u);
         let applied: Vec<f64> = running.iter().map(|h| h - e0 + e).collect();
@@ -1224,7 +1235,9 @@ fn checks(
                 .all(|(a, b)| (a - b).abs() <= 1e-12 * (1.0 + a.abs()))
     });
     match (sm.worst_cost, sm.designed_value) {
-        (Some(w), Some(v)) if same_x0 && (horizon - design_horizon).abs() <= 0.5 * ctrl.dt() => {
+        (Some(w), Some(v))
+            if v > 0.0 && same_x0 && (horizon - design_horizon).abs() <= 0.5 * ctrl.dt() =>
+        {
             let rel = w / v - 1.0;
             out.push(check(
                 "cost",

@@ -65,6 +65,18 @@ fn amplitude_args<'py>(py: Python<'py>, a: &Amplitude) -> PyResult<Bound<'py, Py
     })
 }
 
+/// A bound as a float, or a named error when it is beyond the float range.
+fn finite_bound(b: f64) -> Result<f64> {
+    if b.is_finite() {
+        Ok(b)
+    } else {
+        Err(Error::value(
+            "amplitude",
+            format!("the bound on |γ| is {b}: the amplitudes are too large for floating point"),
+        ))
+    }
+}
+
 fn finite(name: &str, v: f64) -> Result<f64> {
     oism_core::error::check_finite(name, &[v]).map(|_| v)
 }
@@ -153,9 +165,7 @@ impl PyConstant {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
-        Ok(Gamma::Constant(self.amplitude.clone())
-            .bound(m)
-            .unwrap_or(f64::NAN))
+        finite_bound(self.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!("Constant({})", amplitude_repr(&self.amplitude))
@@ -254,7 +264,7 @@ impl PySine {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.inner.amplitude]).py_err()?;
-        Ok(self.inner.amplitude.norm(m))
+        finite_bound(self.inner.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!(
@@ -367,7 +377,7 @@ impl PySines {
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let amps: Vec<&Amplitude> = self.terms.iter().map(|s| &s.amplitude).collect();
         let m = channels(m, &amps).py_err()?;
-        Ok(self.terms.iter().map(|s| s.amplitude.norm(m)).sum())
+        finite_bound(self.terms.iter().map(|s| s.amplitude.norm(m)).sum()).py_err()
     }
     fn __len__(&self) -> usize {
         self.terms.len()
@@ -440,7 +450,7 @@ impl PyRandomBounded {
         amplitude: &Bound<'_, PyAny>,
         seed: Option<&Bound<'_, PyAny>>,
         #[pyo3(from_py_with = args::interval)] interval: f64,
-        smooth: bool,
+        #[pyo3(from_py_with = args::smooth)] smooth: bool,
     ) -> PyResult<Self> {
         let a = self::amplitude(amplitude, "amplitude").py_err()?;
         let seed = match seed {
@@ -501,7 +511,7 @@ impl PyRandomBounded {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
-        Ok(self.amplitude.norm(m))
+        finite_bound(self.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!(
@@ -616,7 +626,7 @@ impl PyTanhState {
     #[pyo3(signature = (m = 1))]
     fn bound(&self, #[pyo3(from_py_with = args::m)] m: i64) -> PyResult<f64> {
         let m = channels(m, &[&self.amplitude]).py_err()?;
-        Ok(self.amplitude.norm(m))
+        finite_bound(self.amplitude.norm(m)).py_err()
     }
     fn __repr__(&self) -> String {
         format!(
@@ -654,8 +664,9 @@ pub fn seed_arg(obj: &Bound<'_, PyAny>, name: &str) -> Result<u64> {
 
 /// A Python γ argument as a Rust `Gamma`. `None` means no uncertainty (γ = 0, as a config
 /// without `[gamma]`); a number or a length-m sequence is a constant γ (`Constant`); a callable `gamma(t, x)` (x: the stacked true state as a float64 array of n̄) becomes
-/// `Gamma::Function`, which re-attaches to the interpreter for each sample: its exception
-/// becomes `InvalidValueError(name="gamma")` with the exception's repr and t in the message (the
+/// `Gamma::Function`, which re-attaches to the interpreter for each sample: its exception (an
+/// `Exception`; a `KeyboardInterrupt` or `SystemExit` propagates as itself) becomes
+/// `InvalidValueError(name="gamma")` with the exception's repr and t in the message (the
 /// original is kept in the returned slot), a value of the wrong length a `ShapeError` (checked
 /// by the simulator).
 pub fn gamma_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Gamma, ErrorSlot)> {
@@ -713,6 +724,10 @@ pub fn gamma_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Gamma, ErrorSlot)>
             Python::attach(|py| {
                 let xa = PyArray1::from_slice(py, x);
                 let out = f.bind(py).call1((t, xa)).map_err(|e| {
+                    if crate::errors::is_base_only(py, &e) {
+                        keep(&kept, e); // KeyboardInterrupt, SystemExit: re-raised as itself
+                        return Error::Interrupted;
+                    }
                     let repr = args::exc_repr(py, &e);
                     keep(&kept, e);
                     Error::value(

@@ -301,7 +301,8 @@ impl PyTrajectory {
     /// for t ≥ error_window_start), `settle_tol`, `estimate_settling_time` (the first time from
     /// which |x − x̂| stays ≤ settle_tol; None if never settled), `costs`,
     /// `worst_cost`, `designed_costs`, `designed_value`, `cost_rel_error` (achieved/designed
-    /// − 1), `worst_cost_rel_error` (worst/value − 1); the effort: `effort_u0` (½∫u0'Ru0, the
+    /// − 1; None when a designed cost is 0), `worst_cost_rel_error` (worst/value − 1; None when
+    /// the designed value is 0); the effort: `effort_u0` (½∫u0'Ru0, the
     /// design's functional charges u0 only, as the paper, and so do `costs`), `effort_u`
     /// (½∫u'Ru with the applied u = u0 + u1), `applied_costs` and `worst_applied_cost` (h_a
     /// with u in place of u0), `u1_variation_rate` (chattering: total variation of u1 per
@@ -605,11 +606,11 @@ pub fn simulate(
     x0: &Bound<'_, PyAny>,
     gamma: Option<&Bound<'_, PyAny>>,
     #[pyo3(from_py_with = args::opt_big_t)] T: Option<f64>,
-    full_state: bool,
+    #[pyo3(from_py_with = args::full_state)] full_state: bool,
     #[pyo3(from_py_with = args::record_every)] record_every: i64,
     #[pyo3(from_py_with = args::opt_error_window_start)] error_window_start: Option<f64>,
     #[pyo3(from_py_with = args::opt_settle_tol)] settle_tol: Option<f64>,
-    noise: f64,
+    #[pyo3(from_py_with = args::noise)] noise: f64,
     noise_seed: u64,
     #[pyo3(from_py_with = args::opt_settle_time)] settle_time: Option<f64>,
 ) -> PyResult<PyTrajectory> {
@@ -694,17 +695,9 @@ pub fn simulate(
         })
     })
     .py_err()?;
-    let res = py.detach(|| guarded(|| simulate_with(&c.ctrl, &x0, &gamma, &opts)));
-    let tr = match res {
-        Ok(tr) => tr,
-        Err(e) => {
-            let err = to_py(e);
-            if let Some(orig) = slot.lock().ok().and_then(|mut g| g.take()) {
-                err.set_cause(py, Some(orig));
-            }
-            return Err(err);
-        }
-    };
+    let tr = crate::errors::detached_with(py, std::slice::from_ref(&slot), || {
+        simulate_with(&c.ctrl, &x0, &gamma, &opts)
+    })?;
     let diverged = tr.diverged.clone();
     let ptr = PyTrajectory::from_rust(py, tr, c.ctrl.dt())?;
     match diverged {
@@ -946,8 +939,20 @@ pub fn replay_run(
         Ok((weights, spec, id))
     })
     .py_err()?;
+    let promise = oism_design::simulate::Promise {
+        q: c.q_bound,
+        mu: c.mu,
+        x0: c.x0.clone(),
+    };
     let (_, tr) = detached(py, || {
-        sweep::run(&c.ctrl, &weights, &spec, id, record_every as usize)
+        sweep::run_with(
+            &c.ctrl,
+            &weights,
+            &spec,
+            id,
+            record_every as usize,
+            Some(promise),
+        )
     })?;
     PyTrajectory::from_rust(py, tr, c.ctrl.dt())
 }
