@@ -138,6 +138,9 @@ fn tables_without_slopes_still_load() {
         .as_object_mut()
         .unwrap()
         .remove("slopes");
+    // A document written before slopes existed is a version-1 one (no checksum).
+    v.as_object_mut().unwrap().remove("checksum");
+    v["version"] = serde_json::json!(1);
     let old = SavedController::from_json(&v.to_string()).unwrap();
     assert!(!old.controller.schedule.is_hermite());
     assert_eq!(

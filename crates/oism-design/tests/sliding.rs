@@ -133,6 +133,9 @@ fn switching_defaults_and_validation() {
     let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert!(v["controller"]["switching"].is_object());
     v["controller"].as_object_mut().unwrap().remove("switching");
+    // A document written before the option existed is a version-1 one (no checksum).
+    v.as_object_mut().unwrap().remove("checksum");
+    v["version"] = serde_json::json!(1);
     let old = SavedController::from_json(&v.to_string()).unwrap();
     assert_eq!(old.controller.switching, Switching::Unit);
     let mut bad = ctrl.config().clone();
