@@ -325,7 +325,7 @@ fn canonical(v: &Value, top: bool, out: &mut String) {
 
 /// Reads a text file of at most [`MAX_FILE_BYTES`]: regular files only, checked before the
 /// file is opened (a FIFO would block, `/dev/zero` never ends) and again on the open handle.
-/// Every failure is an error named `path` whose message starts "cannot read <path>".
+/// Every failure is an error named `path` whose message starts "cannot read `<path>`".
 pub fn read_text(path: impl AsRef<Path>) -> Result<String> {
     let p = path.as_ref();
     let fail = |why: String| Error::value("path", format!("cannot read {}: {why}", p.display()));
@@ -383,7 +383,7 @@ fn kind(md: &std::fs::Metadata) -> &'static str {
 
 /// Writes a text file atomically (a temporary file beside it, flushed, then renamed over it),
 /// refusing text over [`MAX_FILE_BYTES`] (it could not be read back). Failures are errors named
-/// `path` whose message starts "cannot write <path>".
+/// `path` whose message starts "cannot write `<path>`".
 pub fn write_text(path: impl AsRef<Path>, text: &str) -> Result<()> {
     use std::io::Write;
     let p = path.as_ref();

@@ -4,6 +4,9 @@
 //! `oism_core::Error` for shapes, NaN and definiteness; [`errors::to_py`] maps each variant to
 //! one Python class. Long work runs with the GIL released ([`errors::detached`]), and a Rust
 //! panic (a bug) is caught there and raised as `oism.DesignError`, never as a `PanicException`.
+// The doc comments of the Python API are numpydoc for `help()` (Python literals such as `[0, 1]`),
+// not rustdoc links.
+#![allow(rustdoc::broken_intra_doc_links)]
 pub mod args;
 pub mod control;
 pub mod convert;
