@@ -432,8 +432,8 @@ pub fn load(path: impl AsRef<Path>) -> Result<SavedController> {
     SavedController::from_json(&s).map_err(|e| in_file(e, &p.display().to_string()))
 }
 
-/// Adds "(in <path>)" to an error's message.
-fn in_file(e: Error, path: &str) -> Error {
+/// An error about a document, with the file it came from in its message.
+pub fn in_file(e: Error, path: &str) -> Error {
     match e {
         Error::Value { name, message } => Error::Value {
             name,
@@ -447,6 +447,16 @@ fn in_file(e: Error, path: &str) -> Error {
             name,
             expected: format!("{expected} (in {path})"),
             got,
+        },
+        Error::Assumption {
+            assumption,
+            message,
+        } => Error::Assumption {
+            assumption,
+            message: format!("{message} (in {path})"),
+        },
+        Error::Design { message } => Error::Design {
+            message: format!("{message} (in {path})"),
         },
         other => other,
     }

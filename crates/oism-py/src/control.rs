@@ -997,7 +997,7 @@ impl PyController {
         let shown = path.display().to_string();
         let s = oism_design::io::read_text(&path).py_err()?;
         guarded(|| Self::parse(&s))
-            .map_err(|e| in_file(e, &shown))
+            .map_err(|e| oism_design::io::in_file(e, &shown))
             .py_err()
     }
     /// Pickles through the JSON document (so it can be sent to other processes, e.g. Dask).
@@ -1027,36 +1027,6 @@ impl PyController {
             self.ctrl.config().horizon,
             tau
         )
-    }
-}
-
-/// An error about a document, with the file it came from in its message.
-fn in_file(e: Error, path: &str) -> Error {
-    match e {
-        Error::Value { name, message } => Error::Value {
-            name,
-            message: format!("{message} (in {path})"),
-        },
-        Error::Shape {
-            name,
-            expected,
-            got,
-        } => Error::Shape {
-            name,
-            expected: format!("{expected} (in {path})"),
-            got,
-        },
-        Error::Assumption {
-            assumption,
-            message,
-        } => Error::Assumption {
-            assumption,
-            message: format!("{message} (in {path})"),
-        },
-        Error::Design { message } => Error::Design {
-            message: format!("{message} (in {path})"),
-        },
-        other => other,
     }
 }
 
