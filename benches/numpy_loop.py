@@ -137,7 +137,7 @@ def simulate_numpy(
     AtB = At @ B
     # Observability index and H⁺ of (Ã, C).
     rows = [C]
-    for l in range(1, n + 1):
+    for l in range(1, n + 1):  # noqa: B007, E741 -- l (the index) is used after the loop
         rows.append(rows[-1] @ At)
         H = np.vstack(rows)
         if _rank(H) == n:

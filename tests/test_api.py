@@ -87,8 +87,8 @@ def test_multiplant_stacks_and_checks() -> None:
     np.testing.assert_allclose(s.G @ s.C @ s.B, np.eye(1), atol=1e-14)
     np.testing.assert_allclose(s.G, np.linalg.pinv(s.C @ s.B), atol=1e-14)
     np.testing.assert_allclose(s.A_tilde, (np.eye(5) - s.B @ s.G @ s.C) @ s.A, atol=1e-14)
-    l = s.observability_index
-    H = np.vstack([s.C @ np.linalg.matrix_power(s.A_tilde, k) for k in range(l + 1)])
+    index = s.observability_index
+    H = np.vstack([s.C @ np.linalg.matrix_power(s.A_tilde, k) for k in range(index + 1)])
     np.testing.assert_allclose(s.H, H, atol=1e-12)
     assert np.linalg.matrix_rank(H) == 5
     np.testing.assert_allclose(s.H_pinv, np.linalg.pinv(H), atol=1e-10)

@@ -46,7 +46,7 @@ def check_artefacts(out: Path, des: Any, n_plants: int, stdout: str) -> Dict[str
     # Figures: the paper's Figs. 1-5, |s| on a log scale and the design, all PNG of FIGSIZE_PX.
     expected = {f"fig{a}_plant{a}_states" for a in range(1, n_plants + 1)} | {"fig4_error", "fig5_u0", "s_log", "design"}
     assert set(data["figures"]) == expected
-    for stem, f in data["figures"].items():
+    for f in data["figures"].values():
         path = out / f["file"]
         assert path.is_file() and path.stat().st_size > 5000, path
         assert png_header(path) == plots.FIGSIZE_PX == (f["width"], f["height"]), path

@@ -273,7 +273,7 @@ def test_one_example_one_mu() -> None:
     assert (toml.q, toml.mu, toml.dt) == (demo.q, demo.mu, demo.dt) == (ex.q, ex.mu, ex.dt) == (1.0, 2.0, 1e-4)
     readme = blocks(ROOT / "README.md")
     py = next(b.code for b in readme if b.lang == "python")
-    assert f"dt=1e-4, q=1.0, mu=2.0" in py
+    assert "dt=1e-4, q=1.0, mu=2.0" in py
     rust = next(b.code for b in readme if b.lang == "rust")
     assert "ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4)" in rust
     consts = (ROOT / "crates/oism-design/src/examples.rs").read_text(encoding="utf-8")

@@ -22,7 +22,6 @@ import dataclasses
 import doctest
 import importlib
 import inspect
-import os
 import re
 from pathlib import Path
 from typing import Any, Iterator, List, Tuple

@@ -299,7 +299,7 @@ def test_divergence_error_from_the_api(small: dict) -> None:
     assert type(e) is oism.DivergenceError and not isinstance(e, ValueError)
     assert e.step >= 0 and e.t == pytest.approx(e.step * 1e-3) and e.quantity == "x"
     assert e.plant in (0, 1) and not np.isfinite(e.value) or e.value > 0
-    assert str(e).startswith(f"the loop diverged at t = ") and f"(step {e.step})" in str(e)
+    assert str(e).startswith("the loop diverged at t = ") and f"(step {e.step})" in str(e)
     assert isinstance(e.trajectory, oism.Trajectory) and e.trajectory.diverged
 
 

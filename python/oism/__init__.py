@@ -13,7 +13,7 @@ this package re-exports them and adds pure-Python helpers.
 
 from __future__ import annotations
 
-from . import _oism
+from . import _oism, examples, studies
 from ._errors import (
     AssumptionError,
     CheckpointWarning,
@@ -27,6 +27,7 @@ from ._errors import (
     OismWarning,
     ShapeError,
 )
+from ._files import MAX_FILE_BYTES
 from ._oism import (
     Constant,
     Controller,
@@ -44,8 +45,6 @@ from ._oism import (
     minmax_lq,
     simulate,
 )
-from . import examples, studies
-from ._files import MAX_FILE_BYTES
 from .sweep import Ball, RandomSines, SweepResult, replay, sweep
 
 __version__: str = _oism.__version__

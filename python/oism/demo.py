@@ -27,8 +27,8 @@ from typing import Any, Dict, List, Mapping, Optional, TextIO
 import numpy as np
 
 from . import _oism
-from ._errors import ConfigError, InvalidValueError, OismError, ShapeError
-from .examples import Example, paper
+from ._errors import ConfigError, InvalidValueError, ShapeError
+from .examples import paper
 
 __all__ = [
     "add_arguments",

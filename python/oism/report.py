@@ -311,7 +311,7 @@ def write_report(path: Path, data: Mapping[str, Any]) -> Path:
         lines += [f"Every gain in full (tables and profiles): [{c['gains_file']}]({c['gains_file']}).", ""]
     if figs:
         lines += ["## Figures", ""]
-        for stem, f in figs.items():
+        for f in figs.values():
             caption = f["caption"].replace("*", "\\*")
             lines += [f"![{caption}]({f['file']})", "", f"*{caption}*", ""]
     lines += glossary_lines(data)

@@ -23,6 +23,10 @@ from ._errors import InvalidValueError
 __all__ = ["accuracy_vs_dt", "format_table"]
 
 
+#: The paper's γ = sin t (a frozen signal object, so one instance serves as the default).
+_PAPER_GAMMA = _oism.Sine(1.0, 1.0)
+
+
 def accuracy_vs_dt(
     dts: Sequence[float] = (1e-3, 1e-4, 1e-5),
     *,
@@ -32,7 +36,7 @@ def accuracy_vs_dt(
     q: float = 1.0,
     mu: float = 1.5,
     gains: Union[str, dict[str, Any]] = "auto",
-    gamma: Any = _oism.Sine(1.0, 1.0),
+    gamma: Any = _PAPER_GAMMA,
     T: Optional[float] = None,
     error_window_start: float = 2.5,
     record_every: int = 1000,

@@ -46,8 +46,8 @@ Checkpoint
 
 from __future__ import annotations
 
-import hashlib
 import errno
+import hashlib
 import importlib
 import json
 import math
