@@ -2,10 +2,10 @@
 
     source .venv/bin/activate && python benches/bench_python.py [--T 5] [--dt 1e-4] [--repeat 5]
 
-Spec §6 with the documented defaults (``oism.Controller(des, dt, q=1.0, mu=2.0)``, γ = sin t,
+The example of docs/method.md §6 with the documented defaults (``oism.Controller(des, dt, q=1.0, mu=2.0)``, γ = sin t,
 x(0) of §6, x̃(0) = 0). Both loops are timed in this process (best of --repeat for oism, one
 numpy run — it is the slow one), and the ratio printed. The trajectories must agree: not bit
-for bit (the switching makes that meaningless), but in the invariants and bounds of spec §5 —
+for bit (the switching makes that meaningless), but in the invariants and bounds of docs/method.md §5 —
 s(0) = 0 exactly, max |s| of order β·dt, the settled estimation error — and within a tolerance
 of each other. Exits non-zero if a check fails. Target (issue 5): ratio ≥ 100.
 """

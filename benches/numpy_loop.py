@@ -1,4 +1,4 @@
-"""The closed loop of spec §5 in plain numpy, as a reference for benches/bench_python.py.
+"""The closed loop of docs/method.md §5 in plain numpy, as a reference for benches/bench_python.py.
 
 It reads a controller's own configuration (``oism.Controller.to_json()``: plants, dt, gain
 schedule, d table, β(t), the observer's L, τ, filter stages, M_k(t) and coordinates) and runs
@@ -7,7 +7,7 @@ unit-vector injections and first-order filter stages, in the paper's or the
 sliding-compensated coordinates, min-max LQ control from the interpolated schedule — against
 the same exact zero-order-hold plant, one sample at a time with numpy arrays.
 
-Supported: the unit-vector injection (the default for l = 1, e.g. spec §6), any l, both
+Supported: the unit-vector injection (the default for l = 1, e.g. docs/method.md §6), any l, both
 coordinates, lag compensation. Not: super-twisting, the differentiator (l ≥ 2 by default).
 """
 

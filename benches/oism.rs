@@ -1,11 +1,11 @@
 //! `cargo bench -p oism-design --bench oism` (issue 5; figures and commands in BENCHMARKS.md).
 //!
 //! - `baseline/*`: machine calibration in the same run — 600 multiply-adds (the loop's arithmetic
-//!   on spec §6) as an axpy and as dot products, and one 256×256 dense product.
-//! - `loop/step_paper`: one closed-loop sample on spec §6 (controller step + exact plant + γ).
+//!   on docs/method.md §6) as an axpy and as dot products, and one 256×256 dense product.
+//! - `loop/step_paper`: one closed-loop sample on docs/method.md §6 (controller step + exact plant + γ).
 //! - `loop/simulate_paper_T5_dt1e-5`: `simulate` over T = 5 at dt = 1e-5 (500 001 samples,
 //!   recording every 100th).
-//! - `design/paper_minmax_1e-9`: the min-max design of spec §6 to a certified 1e-9 gap, and the
+//! - `design/paper_minmax_1e-9`: the min-max design of docs/method.md §6 to a certified 1e-9 gap, and the
 //!   same with the other Riccati method (`.../dense`, `.../structured`) for the ratio.
 //! - `scaling/step/N`, `scaling/design/N`: N ∈ {3, 8, 16, 32, 64} random well-posed plants
 //!   (n = 4, p = 2, m = 1, `testing::random_system(1, N, 4, 2, 1, None, −0.5)`), plus the dense
@@ -115,7 +115,7 @@ fn baseline(c: &mut Criterion) {
     let mut g = c.benchmark_group("baseline");
     g.warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(2));
-    // 600 multiply-adds, the loop's arithmetic on spec §6: as one 600-long axpy (independent,
+    // 600 multiply-adds, the loop's arithmetic on docs/method.md §6: as one 600-long axpy (independent,
     // vectorisable: the throughput floor) and as 6 dot products of 100 (serial chains: the
     // latency-bound form of a naive matrix-vector product).
     let a: Vec<f64> = (0..600).map(|i| (i as f64 * 0.37).sin()).collect();

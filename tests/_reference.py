@@ -1,5 +1,5 @@
 """Independent references for the tests: scipy's ODE integrators on the Riccati equations of
-spec §4 and on the closed loop, written straight from the formulas (no oism code)."""
+docs/method.md §4 and on the closed loop, written straight from the formulas (no oism code)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""One test per assumption failure (spec §1): each is refused with an AssumptionError that
+"""One test per assumption failure (docs/method.md §1): each is refused with an AssumptionError that
 names it, at MultiPlant construction."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The closed loop from Python (GitHub issue 3): oism.Controller, oism.simulate, the γ signals,
-save/load/pickling, divergence, and the sweep bindings. Spec §6 at dt = 1e-4; short horizons
-except for one full T = 5 run. Bounds, never pointwise values (spec §5)."""
+save/load/pickling, divergence, and the sweep bindings. The example of docs/method.md §6 at dt = 1e-4; short horizons
+except for one full T = 5 run. Bounds, never pointwise values (docs/method.md §5)."""
 
 from __future__ import annotations
 
@@ -178,7 +178,7 @@ def test_controller_needs_a_design() -> None:
         oism.Controller("not a design")  # type: ignore[arg-type]
 
 
-# --- the loop on spec §6 --------------------------------------------------------------------
+# --- the loop on docs/method.md §6 --------------------------------------------------------------------
 
 
 def test_starts_on_the_surface_and_slides(ctrl: oism.Controller, x0_off: np.ndarray) -> None:

@@ -1,5 +1,5 @@
 """minmax_lq: the certificate lower_bound <= V* <= value, the simplex, equalised active costs,
-the costs against an independent solve_ivp reference, and the example of spec §6."""
+the costs against an independent solve_ivp reference, and the example of docs/method.md §6."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """oism.studies: the estimation error vanishes as dt → 0 (the paper's claim, docs/observer.md
-"The example of spec §6"). The default finite-time observer: settled error 3.2e-8, 3.1e-10,
+"The example of docs/method.md §6"). The default finite-time observer: settled error 3.2e-8, 3.1e-10,
 6.8e-11 for dt = 1e-3, 1e-4, 1e-5; the paper's preset scheme (τ = √dt): 0.91, 0.30, 0.095 —
 both falling ≥ 3× per decade. The bounds below (4.08e-3, 9.67e-4, 2.83e-4) are the previous
 default's, which the current one stays far under."""

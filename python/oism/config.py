@@ -1,13 +1,13 @@
 """Run configurations: the TOML files of ``oism run CONFIG.toml`` (format: ``docs/config.md``).
 
 A configuration holds everything one end-to-end run needs (Bejarano, Poznyak & Fridman,
-ACC 2007; spec §1–§6):
+ACC 2007; docs/method.md §1–§6):
 
 - ``[[plants]]``: the N plants ``x_a' = A_a x_a + B_a (u + γ) + d_a``, ``y_a = C_a x_a`` (eq. (1)
-  of the paper; spec §1) with their LQ weights ``Q_a``, ``G_a`` (the cost h_a of eq. (5));
-- ``[design]``: R, the horizon T and the nominal x(0) of the min-max LQ design (spec §4);
+  of the paper; docs/method.md §1) with their LQ weights ``Q_a``, ``G_a`` (the cost h_a of eq. (5));
+- ``[design]``: R, the horizon T and the nominal x(0) of the min-max LQ design (docs/method.md §4);
 - ``[controller]``: the sample time dt, the bounds q (A2, ``|γ(t)| ≤ q``) and μ (A3,
-  ``|x_a(0)| ≤ μ``), τ, x̃(0) and gain overrides (spec §2–§3, §5);
+  ``|x_a(0)| ≤ μ``), τ, x̃(0) and gain overrides (docs/method.md §2–§3, §5);
 - ``[gamma]``: the matched uncertainty γ(t) of the simulation, one of the built-in signals;
 - ``[simulation]`` and ``[output]``: the true x(0), the horizon, the recording step and which
   artefacts to write.
@@ -98,7 +98,7 @@ _OUTPUT_KEYS = ("dir", "figures", "summary", "report")
 @dataclass
 class PlantSpec:
     """One plant of a configuration: ``x' = A x + B (u + γ) + d``, ``y = C x`` with LQ weights
-    Q (running) and G (terminal) of the cost h_a (spec §4). Q and G default to the identity,
+    Q (running) and G (terminal) of the cost h_a (docs/method.md §4). Q and G default to the identity,
     d to zero (``None``).
 
     Parameters
@@ -912,7 +912,7 @@ def from_example(
         mu=mu,
         dt=dt,
         gamma_spec={"kind": "sine", "amplitude": 1.0, "omega": 1.0, "phase": 0.0},
-        title="Bejarano, Poznyak & Fridman (ACC 2007), example of spec §6",
+        title="Bejarano, Poznyak & Fridman (ACC 2007), example of docs/method.md §6",
     )
 
 

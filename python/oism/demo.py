@@ -1,8 +1,8 @@
-"""End to end: ``oism demo`` (the paper's example, spec §6) and ``oism run CONFIG.toml``.
+"""End to end: ``oism demo`` (the paper's example, docs/method.md §6) and ``oism run CONFIG.toml``.
 
 Both go through :func:`execute`, in the order of Bejarano, Poznyak & Fridman (ACC 2007):
 
-1. the min-max LQ design (spec §4; the paper's eqs. (5), (50)–(53)): λ*, h(λ*), V* and the
+1. the min-max LQ design (docs/method.md §4; the paper's eqs. (5), (50)–(53)): λ*, h(λ*), V* and the
    certified gap ``J − D``;
 2. the controller with automatic gains (:class:`oism.Controller`, ``gains="auto"``): L and the
    bound κ e^{−ηt} r_0 on the observer error (eq. (24)), β(t) (eq. (14)), M_k(t) (eq. (36)), τ;
@@ -75,7 +75,7 @@ def _fmt(v: np.ndarray, digits: int = 6) -> str:
 
 
 def design_report(example: Any, design: _oism.MinMaxDesign, title: Optional[str] = None) -> str:
-    """A plain-text summary of a min-max design (spec §4): λ*, h(λ*), V*, the lower bound and
+    """A plain-text summary of a min-max design (docs/method.md §4): λ*, h(λ*), V*, the lower bound and
     the certified gap.
 
     Parameters
@@ -90,7 +90,7 @@ def design_report(example: Any, design: _oism.MinMaxDesign, title: Optional[str]
     """
     s = example.system() if callable(getattr(example, "system", None)) else example.system
     lines = [
-        title or "oism demo: min-max LQ design (Bejarano, Poznyak & Fridman, ACC 2007; example of spec §6)",
+        title or "oism demo: min-max LQ design (Bejarano, Poznyak & Fridman, ACC 2007; example of docs/method.md §6)",
         f"  system      : N = {s.N} plants, n = {s.n}, m = {s.m}, p = {s.p}, observability index l = {s.observability_index}",
         f"  horizon     : T = {example.T:g}",
         f"  lambda*     : {_fmt(design.weights)}",
@@ -303,7 +303,7 @@ def checked_out_dir(path: Optional[Path], key: str = "--out") -> Optional[Path]:
 
 
 def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
-    """``oism demo``: the example of spec §6 end to end. Returns the exit code."""
+    """``oism demo``: the example of docs/method.md §6 end to end. Returns the exit code."""
     from . import config as _config
 
     out = out or sys.stdout

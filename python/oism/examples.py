@@ -1,6 +1,6 @@
 """Ready-made examples.
 
-:func:`paper` is the example of spec §6, in the form of Bejarano, Poznyak & Fridman (ACC 2007)
+:func:`paper` is the example of docs/method.md §6, in the form of Bejarano, Poznyak & Fridman (ACC 2007)
 with our own numbers (the paper's digits are lost): N = 3 plants, n = 3, m = 1, p = 2, T = 5,
 R = 1, Q_a = G_a = I_3, γ(t) = sin t, d_a = [0, 0, 0.2].
 """
@@ -94,7 +94,7 @@ def _gamma_sine() -> Any:
 
 
 def paper() -> Example:
-    """The example of spec §6 (numbers from ``oism_design::examples``, so Rust and Python
+    """The example of docs/method.md §6 (numbers from ``oism_design::examples``, so Rust and Python
     designs see the same system).
 
     Three third-order plants in companion form, m = 1, p = 2, T = 5, γ(t) = sin t, with the
@@ -120,7 +120,7 @@ def paper() -> Example:
         gamma=_gamma_sine(),
         d=system.d(0.0),
         description=(
-            "Spec §6: three third-order plants in companion form with B_a = [0, 0, b_a]' "
+            "The paper's example (docs/method.md §6): three third-order plants in companion form with B_a = [0, 0, b_a]' "
             "(b = 1, 1.5, 0.8), C_a = [[1, 0, 0], [0, 1, 0.2]], R = 1, Q_a = G_a = I, "
             "d_a = [0, 0, 0.2], gamma(t) = sin t, T = 5"
         ),

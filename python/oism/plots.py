@@ -6,15 +6,15 @@ canvas (files, servers, CI); when pyplot is already imported (a notebook or scri
 ``plt``), the figure is made by ``plt.figure`` so that ``plt.show()`` and inline display work.
 Pass ``pyplot=True``/``False`` to choose explicitly.
 
-The paper's figures (spec §6):
+The paper's figures (docs/method.md §6):
 
 - :func:`fig_states` — one plant's x against the estimate x̂ (Figs. 1–3);
 - :func:`fig_error` — a component of x − x̂ for every plant (Fig. 4: the third one);
 - :func:`fig_u0` — u0(x) with the full state against u0(x̂) from outputs only (Fig. 5);
 - :func:`fig_s` — |s(t)| on a log scale (s(0) = 0 and max|s| = O(β dt): no reaching phase,
-  spec §2, eqs. (11)–(15));
+  docs/method.md §2, eqs. (11)–(15));
 - :func:`fig_design` — λ*, h(λ*) against V* and the certified bracket ``D(λ_k) ≤ V* ≤ J(λ_k)``
-  per iteration (spec §4).
+  per iteration (docs/method.md §4).
 
 Notebook helpers: :func:`plot_trajectory` (an overview of one run) and :func:`plot_design`.
 Figures are :data:`FIGSIZE` inches at :data:`DPI` (``FIGSIZE_PX`` pixels) when saved by
@@ -240,7 +240,7 @@ def _paper_fig(k: int) -> str:
 
 def fig_states(traj: Any, plant: int = 0, *, system: Any = None, pyplot: Optional[bool] = None) -> Any:
     """Plant ``plant``'s (0-based) state x_a(t) against the estimate x̂_a(t): the paper's
-    Figs. 1–3 (one per plant). x̂ = x̃ + H⁺ V is the hierarchical observer's output (spec §3,
+    Figs. 1–3 (one per plant). x̂ = x̃ + H⁺ V is the hierarchical observer's output (docs/method.md §3,
     eq. (47)); in a full-state run it equals x.
 
     One row per state component and a last row with ‖x_a − x̂_a‖ on a log scale; the left
@@ -382,7 +382,7 @@ def fig_error(
 
 
 def fig_u0(traj: Any, full_state: Any = None, *, pyplot: Optional[bool] = None) -> Any:
-    """The min-max LQ control u0 (spec §4, eqs. (50), (54)): ``u0(x)`` with the full state against
+    """The min-max LQ control u0 (docs/method.md §4, eqs. (50), (54)): ``u0(x)`` with the full state against
     ``u0(x̂)`` from outputs only (the paper's Fig. 5); the right column zooms on
     t ≤ :data:`ZOOM_TC` · t_c, where u0(x̂) differs while x̂ converges.
 
@@ -471,7 +471,7 @@ def _profile_at(prof: Any, t: np.ndarray) -> Optional[np.ndarray]:
 
 def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] = None,
           ctrl: Any = None) -> Any:
-    """|s_j(t)| of the output integral sliding variable ``s = G y + σ`` (spec §2, eqs. (11), (13)) on a
+    """|s_j(t)| of the output integral sliding variable ``s = G y + σ`` (docs/method.md §2, eqs. (11), (13)) on a
     log scale; zeros (s(0) = 0 exactly) are not drawn.
 
     The reference is β(t)·dt, the width of a sampled sliding mode, from ``ctrl.gains["beta"]``
@@ -566,7 +566,7 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
 
 
 def fig_design(des: Any, *, pyplot: Optional[bool] = None) -> Any:
-    """The min-max LQ design (spec §4): the weights λ* on the simplex, the plant costs h_a(λ*)
+    """The min-max LQ design (docs/method.md §4): the weights λ* on the simplex, the plant costs h_a(λ*)
     against the value V* (the active plants, λ*_a > 0, are equalised at V*), and per iteration
     the certified bracket ``D(λ_k) ≤ V* ≤ J(λ_k)`` (dual and upper bound) with the gap ``J − D``
     on a log scale, floored at ε·V* (ε the machine epsilon) so that a gap of 0 stays visible.
@@ -657,7 +657,7 @@ def plot_trajectory(
     traj: Any, *, system: Any = None, pyplot: Optional[bool] = None, title: Optional[str] = None
 ) -> Any:
     """An overview of one closed-loop run (for notebooks): per plant ‖x_a‖ and ‖x_a − x̂_a‖
-    (log), the control u = u0 + u1 (spec §2) with −γ, and |s(t)| (log).
+    (log), the control u = u0 + u1 (docs/method.md §2) with −γ, and |s(t)| (log).
 
     Parameters
     ----------

@@ -6,9 +6,9 @@
 - ``title``, ``oism_version``, ``config`` (the config file, or ``null`` for the demo);
 - ``system``: N, n̄, m, p̄, the observability index l and the plant offsets;
 - ``design``: λ* (``weights``), h(λ*) (``costs``), V* (``value``), the lower bound
-  ``D(λ)``, the certified ``gap``, ``iterations``, the Riccati residual, T and x(0) (spec §4);
+  ``D(λ)``, the certified ``gap``, ``iterations``, the Riccati residual, T and x(0) (docs/method.md §4);
 - ``controller``: dt, q, μ, τ and ``gains`` (what ``oism.Controller(..., gains="auto")``
-  chose; spec §2–§3, eqs. (14), (24), (36)): the short ones (scalars, short lists; see
+  chose; docs/method.md §2–§3, eqs. (14), (24), (36)): the short ones (scalars, short lists; see
   :func:`split_gains`), with ``gains_file`` naming ``gains.json``, which holds every gain in
   full (the tables and profiles β(t), b(t), M_k(t), L, the observer's windows), and
   ``gains_in_file`` the names only there;
@@ -89,7 +89,7 @@ def system_summary(system: Any) -> Dict[str, Any]:
 
 
 def design_summary(des: Any) -> Dict[str, Any]:
-    """The figures of a :class:`oism.MinMaxDesign` (spec §4): λ*, h(λ*), V*, the lower bound
+    """The figures of a :class:`oism.MinMaxDesign` (docs/method.md §4): λ*, h(λ*), V*, the lower bound
     ``max_k D(λ_k)``, the certified gap ``J − D``, the iterations and the Riccati residual."""
     return {
         "weights": np.asarray(des.weights, dtype=float).tolist(),
@@ -261,7 +261,7 @@ def write_report(path: Path, data: Mapping[str, Any]) -> Path:
         f"System: N = {sysd['N']} plants, n̄ = {sysd['n']}, m = {sysd['m']}, p̄ = {sysd['p']}, "
         f"observability index l = {sysd['observability_index']}.",
         "",
-        "## Min-max LQ design (spec §4)",
+        "## Min-max LQ design (docs/method.md §4)",
         "",
         "| quantity | value |",
         "|---|---|",
@@ -277,7 +277,7 @@ def write_report(path: Path, data: Mapping[str, Any]) -> Path:
     c = data.get("controller")
     if c:
         lines += [
-            "## Controller (spec §2–§3, §5)",
+            "## Controller (docs/method.md §2–§3, §5)",
             "",
             f"dt = {_num(c.get('dt'), 'g')}, q = {_num(c.get('q'), 'g')}, μ = {_num(c.get('mu'), 'g')}, "
             f"τ = {_num(c.get('tau'), 'g') if c.get('tau') is not None else 'auto'}; gains chosen:",

@@ -49,7 +49,7 @@ def accuracy_vs_dt(
     the design horizon) from the plant's true initial state. The controller's observer starts at
     x̃(0) = 0 and never sees the true state.
 
-    Defaults (``docs/observer.md``, table 1): the spec §6 example and its min-max design, the true
+    Defaults (``docs/observer.md``, table 1): the docs/method.md §6 example and its min-max design, the true
     x(0) is the design's ± ``offset`` per component (+ on even indices, − on odd), γ = sin t
     (the paper's; ``gamma=None`` runs without uncertainty), q = 1, μ = 1.5, window t ∈ [2.5, 5]
     (``error_window_start``; ``settle_time`` is its deprecated name, accepted with a

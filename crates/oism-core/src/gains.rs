@@ -1,5 +1,5 @@
-//! Time profiles of the loop gains: β(t) of the OISM (paper eq. (14), spec §2) and the observer
-//! injection gains M_k(t) (paper eq. (36), spec §3).
+//! Time profiles of the loop gains: β(t) of the OISM (paper eq. (14), docs/method.md §2) and the observer
+//! injection gains M_k(t) (paper eq. (36), docs/method.md §3).
 //!
 //! The paper takes constant gains. Its conditions, though, are bounds that decay with the bound
 //! `|r(t)| ≤ κ e^{−ηt} r_0` on the Luenberger error, so [`Profile::Exp`] lets a gain follow that

@@ -1,4 +1,4 @@
-//! The fixed-step closed loop (spec §5): configuration apart from state.
+//! The fixed-step closed loop (docs/method.md §5): configuration apart from state.
 //!
 //! - [`ControllerConfig`]: plain data (plants, sample time, gain schedule, known input, gains,
 //!   observer options); serialisable with the `serde` feature.
@@ -6,7 +6,7 @@
 //! - [`State`]: every buffer, allocated once by [`State::new`].
 //! - [`Controller::step`]: one sample, allocation-free.
 //!
-//! One step at sample `k` (`t = k·dt`), in the order of spec §5:
+//! One step at sample `k` (`t = k·dt`), in the order of docs/method.md §5:
 //!
 //! 1. `V = [y − C x̃; v̄^1; …; v̄^l]`, `x̂ = x̃ + H⁺ V` (in sliding-compensated coordinates
 //!    `y − C B s` replaces y and `x̂ = ẑ + B s`, see [`crate::observer`]);
@@ -259,7 +259,7 @@ impl Controller {
         Ok(())
     }
 
-    /// One sample of the output-feedback loop (spec §5): reads `y = y(k·dt)`, writes the control
+    /// One sample of the output-feedback loop (docs/method.md §5): reads `y = y(k·dt)`, writes the control
     /// `u_out` (m) to hold over `[k·dt, (k+1)·dt)`, and advances the state. Allocation-free.
     pub fn step(&self, st: &mut State, k: usize, y: &[f64], u_out: &mut [f64]) -> Result<()> {
         self.load_y(st, y, u_out)?;

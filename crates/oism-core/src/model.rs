@@ -1,4 +1,4 @@
-//! The structured stacked plant (paper §II–III, spec §1):
+//! The structured stacked plant (paper §II–III, docs/method.md §1):
 //!
 //! ```text
 //! x = [x_1; …; x_N],  A = blkdiag(A_a),  B = [B_1; …; B_N],  C = blkdiag(C_a),
@@ -28,7 +28,7 @@ pub struct PlantBlocks {
     pub c: DMatrix<f64>,
 }
 
-/// The stacked plant with the derived quantities of spec §1–§3, computed once.
+/// The stacked plant with the derived quantities of docs/method.md §1–§3, computed once.
 #[derive(Debug, Clone)]
 pub struct StackedPlant {
     blocks: Vec<PlantBlocks>,

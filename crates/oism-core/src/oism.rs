@@ -1,4 +1,4 @@
-//! Output integral sliding mode (paper §III, spec §2): it compensates the matched uncertainty γ
+//! Output integral sliding mode (paper §III, docs/method.md §2): it compensates the matched uncertainty γ
 //! from t = 0, with no reaching phase.
 //!
 //! ```text

@@ -2,7 +2,7 @@
 //! the min-max design, the default tuning, and `simulate` over T = 5 — for timings outside
 //! criterion and the peak memory (`/usr/bin/time -v`):
 //! `cargo run --release -p oism-design --example loop_scaling -- N|paper [dt] [record_every]`
-//! (`paper`: the spec §6 example instead of the random family).
+//! (`paper`: the docs/method.md §6 example instead of the random family).
 use nalgebra::DVector;
 use oism_design::testing::random_system;
 use oism_design::{minmax_lq, simulate, Bound, ControllerSpec, Gamma, MinMaxOptions};

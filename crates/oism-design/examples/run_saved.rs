@@ -7,7 +7,7 @@
 //! ```
 //!
 //! The plant starts at the saved nominal `x0` (zero if absent); γ(t) = q·sin t with the saved
-//! bound q (1 if absent). `--write-example` designs the spec §6 example (min-max LQ, default
+//! bound q (1 if absent). `--write-example` designs the docs/method.md §6 example (min-max LQ, default
 //! tuning with q = 1, μ = 2, dt = 1e-4: the README's, `oism demo`'s and
 //! `oism.examples.paper()`'s) and saves it, so that the first form has something to load.
 use oism_design::examples::{PAPER_DT, PAPER_MU, PAPER_Q};

@@ -2,7 +2,7 @@
 use crate::model::{KnownInput, MultiPlant, Plant};
 use nalgebra::{DMatrix, DVector};
 
-/// The three plants of spec §6, R = 1, Q = G = I, d = [0; 0; 0.2].
+/// The three plants of docs/method.md §6, R = 1, Q = G = I, d = [0; 0; 0.2].
 pub fn paper_system() -> MultiPlant {
     let c = DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.0, 0.0, 1.0, 0.2]);
     let d = DVector::from_column_slice(&[0.0, 0.0, 0.2]);
@@ -33,12 +33,12 @@ pub fn paper_system() -> MultiPlant {
     .expect("paper system satisfies A1, A4, A5")
 }
 
-/// Nominal x(0) of spec §6.
+/// Nominal x(0) of docs/method.md §6.
 pub fn paper_x0() -> DVector<f64> {
     DVector::from_column_slice(&[1.0, 0.0, 0.0, 0.5, 0.5, 0.0, -1.0, 0.5, 0.0])
 }
 
-/// Horizon T of spec §6.
+/// Horizon T of docs/method.md §6.
 pub const PAPER_T: f64 = 5.0;
 
 /// A2 bound q of the example: |γ(t)| = |sin t| ≤ 1.

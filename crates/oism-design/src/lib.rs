@@ -1,24 +1,24 @@
 //! # oism-design
 //!
 //! The design half of oism (Bejarano, Poznyak & Fridman, ACC 2007): the model and its assumption
-//! checks (spec §1), the finite-horizon Riccati equations and the min-max LQ weights λ* (§4), the
+//! checks (docs/method.md §1), the finite-horizon Riccati equations and the min-max LQ weights λ* (§4), the
 //! gain tuning of the OISM and the observer (§2–§3) and an exact plant simulator (§5).
 //!
 //! | module | what | paper / spec |
 //! |---|---|---|
-//! | [`model`] | plants, the stacked system, checks of A1, A4, A5 (invariant zeros) | §II, spec §1 |
-//! | [`riccati`] | finite-horizon Riccati `P(t)`, `p(t)` for a weight λ | eq. (50) and the Riccati equations after it, spec §4 |
-//! | [`structured`] | the Riccati sweep for large n̄: structured products, Taylor series, graded steps | spec §4 |
-//! | [`minmax`] | λ* on the simplex with a certified bracket `D(λ) ≤ V* ≤ J(λ)` | eqs. (5), (51)–(53), spec §4 |
-//! | [`tuning`] | L, κ, η, β(t), M_k(t), τ from the bounds q, μ and dt | eqs. (14), (24), (36), spec §2–§3 |
-//! | [`simulate`](mod@simulate) | exact (matrix exponential, zero-order hold) plant simulator, γ signals | spec §5 |
+//! | [`model`] | plants, the stacked system, checks of A1, A4, A5 (invariant zeros) | §II, docs/method.md §1 |
+//! | [`riccati`] | finite-horizon Riccati `P(t)`, `p(t)` for a weight λ | eq. (50) and the Riccati equations after it, docs/method.md §4 |
+//! | [`structured`] | the Riccati sweep for large n̄: structured products, Taylor series, graded steps | docs/method.md §4 |
+//! | [`minmax`] | λ* on the simplex with a certified bracket `D(λ) ≤ V* ≤ J(λ)` | eqs. (5), (51)–(53), docs/method.md §4 |
+//! | [`tuning`] | L, κ, η, β(t), M_k(t), τ from the bounds q, μ and dt | eqs. (14), (24), (36), docs/method.md §2–§3 |
+//! | [`simulate`](mod@simulate) | exact (matrix exponential, zero-order hold) plant simulator, γ signals | docs/method.md §5 |
 //! | [`sweep`] | seeded Monte-Carlo scenarios within the A2/A3 bounds | |
 //! | [`io`] | JSON save/load of a tuned controller | |
 //! | [`interrupt`] | cancelling long work (Ctrl-C): a check polled by the long loops | |
 //!
 //! # Example
 //!
-//! The example of spec §6 (three third-order plants, m = 1, T = 5): the min-max design, the
+//! The example of docs/method.md §6 (three third-order plants, m = 1, T = 5): the min-max design, the
 //! controller with the default tuning, and a short output-feedback loop against γ(t) = sin t.
 //!
 //! ```

@@ -1,4 +1,4 @@
-//! Min-max LQ over the simplex (spec §4): λ*, the certified bracket D(λ) ≤ V* ≤ J(λ), and the
+//! Min-max LQ over the simplex (docs/method.md §4): λ*, the certified bracket D(λ) ≤ V* ≤ J(λ), and the
 //! gain schedule of the common control u0 = −(K(t) x + k(t)).
 use crate::model::MultiPlant;
 use crate::riccati::{solve_lq, GridInput, Motion};
@@ -655,7 +655,7 @@ fn project_simplex(lam: &mut [f64]) -> Option<()> {
     Some(())
 }
 
-/// The min-max LQ design of spec §4: λ* with a certified bracket `lower_bound ≤ V* ≤ value`.
+/// The min-max LQ design of docs/method.md §4: λ* with a certified bracket `lower_bound ≤ V* ≤ value`.
 ///
 /// `x0` is the nominal initial state (an estimate in practice): P does not depend on it, but p
 /// through the costs, and so λ*, do.

@@ -1,4 +1,4 @@
-//! The plants and the extended system (spec §1), with the assumption checks A1, A4 and A5.
+//! The plants and the extended system (docs/method.md §1), with the assumption checks A1, A4 and A5.
 use crate::linalg::{self, blkdiag, check_psd, check_shape};
 use nalgebra::{Complex, DMatrix, DVector};
 use oism_core::{Error, Result};
@@ -51,7 +51,7 @@ impl KnownInput {
     }
 }
 
-/// One plant `x' = A x + B (u + γ) + d`, `y = C x`, with its LQ weights `Q`, `G` (spec §1, §4).
+/// One plant `x' = A x + B (u + γ) + d`, `y = C x`, with its LQ weights `Q`, `G` (docs/method.md §1, §4).
 #[derive(Clone, Debug)]
 pub struct Plant {
     /// n×n.
@@ -138,7 +138,7 @@ impl Plant {
     }
 }
 
-/// N plants stacked (spec §1): `A = blkdiag(A_a)`, `B = [B_1; ...]`, `C = blkdiag(C_a)`, with the
+/// N plants stacked (docs/method.md §1): `A = blkdiag(A_a)`, `B = [B_1; ...]`, `C = blkdiag(C_a)`, with the
 /// quantities every later stage needs, computed once.
 #[derive(Clone, Debug)]
 pub struct MultiPlant {
@@ -169,7 +169,7 @@ pub struct MultiPlant {
 }
 
 impl MultiPlant {
-    /// Stacks the plants and checks A1, A4 and A5 (spec §1), in that order.
+    /// Stacks the plants and checks A1, A4 and A5 (docs/method.md §1), in that order.
     pub fn new(plants: Vec<Plant>, r: DMatrix<f64>) -> Result<Self> {
         if plants.is_empty() {
             return Err(Error::value("plants", "at least one plant is needed"));

@@ -1,4 +1,4 @@
-//! The finite-horizon LQ problem (spec §4), for any (A, B, Q, R, G, d):
+//! The finite-horizon LQ problem (docs/method.md §4), for any (A, B, Q, R, G, d):
 //!
 //! ```text
 //! −P' = P A + A'P − P S P + Q,   P(T) = G,     S = B R⁻¹ B'
@@ -223,7 +223,7 @@ fn check_lq(
 /// Default number of grid steps: the Hamiltonian's scale times T over 0.025, at least 200, at
 /// most 50 000. The transitions are exact for any step; the grid sets how finely the loop's
 /// gains are interpolated, how accurate the order-6 cost quadrature is, and how well the
-/// sixth-order finite differences of the residual check resolve P (≈1e-10 on spec §6).
+/// sixth-order finite differences of the residual check resolve P (≈1e-10 on docs/method.md §6).
 ///
 /// The scale is `max(‖A‖, √(‖S‖‖Q‖), ‖S‖‖G‖)`: the Hamiltonian's eigenvalues are about
 /// ±√eig(SQ) plus those of A, and near T, `−P' ≈ −PSP` from `P(T) = G` has the rate ‖S‖‖G‖.
@@ -290,7 +290,7 @@ pub fn grid_for_scale(scale: f64, horizon: f64) -> usize {
     ((horizon * scale.max(1e-3) / 0.025).ceil() as usize).clamp(200, 50_000)
 }
 
-/// Solves the finite-horizon LQ problem on K uniform steps (spec §4), with its residual.
+/// Solves the finite-horizon LQ problem on K uniform steps (docs/method.md §4), with its residual.
 pub fn finite_horizon_lq(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,

@@ -1,4 +1,4 @@
-//! Ready-made systems for tests, examples and studies: the spec §6 example, random well-posed
+//! Ready-made systems for tests, examples and studies: the docs/method.md §6 example, random well-posed
 //! systems, and a stand-in gain schedule (the infinite-horizon LQR of the stacked plant) for when
 //! no min-max design is at hand.
 use crate::model::{KnownInput, MultiPlant, Plant};
@@ -7,7 +7,7 @@ use crate::tuning::care;
 use nalgebra::{DMatrix, DVector};
 use oism_core::{Result, Table};
 
-/// The example of spec §6 (see [`crate::examples::paper_system`]).
+/// The example of docs/method.md §6 (see [`crate::examples::paper_system`]).
 pub fn paper_example() -> MultiPlant {
     crate::examples::paper_system()
 }

@@ -1,4 +1,4 @@
-//! The closed loop of spec §5 on the spec §6 example and on random systems: invariants and
+//! The closed loop of docs/method.md §5 on the docs/method.md §6 example and on random systems: invariants and
 //! bounds, never pointwise values.
 use nalgebra::{DMatrix, DVector};
 use oism_core::{Coordinates, Error, Profile, State};
@@ -156,7 +156,7 @@ fn achieved_costs_match_the_min_max_design() {
     }
 }
 
-/// s' = G C A (x − x̂) + u1 + γ (spec §2), by finite differences over the samples: the
+/// s' = G C A (x − x̂) + u1 + γ (docs/method.md §2), by finite differences over the samples: the
 /// residual is the change of x within a sample, O(dt).
 #[test]
 fn sliding_variable_identity() {

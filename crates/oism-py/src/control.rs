@@ -1,4 +1,4 @@
-//! `oism.Controller`: the tuned closed-loop controller of a min-max design (spec §2–§5), with its
+//! `oism.Controller`: the tuned closed-loop controller of a min-max design (docs/method.md §2–§5), with its
 //! JSON form (save/load, pickling).
 //!
 //! The JSON is the `oism_design::io` format (`"format": "oism-controller"`, version 2, loadable

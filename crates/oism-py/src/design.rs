@@ -664,7 +664,7 @@ pub fn finite_horizon_lq(
     Ok(PyLqSchedule { inner, q, g, r })
 }
 
-/// The system, nominal x(0) and horizon of spec §6 (from `oism_design::examples`).
+/// The system, nominal x(0) and horizon of docs/method.md §6 (from `oism_design::examples`).
 #[pyfunction]
 #[pyo3(name = "_paper_example")]
 pub fn paper_example(py: Python<'_>) -> PyResult<(PyMultiPlant, Bound<'_, PyArray1<f64>>, f64)> {

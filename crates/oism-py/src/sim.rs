@@ -575,7 +575,7 @@ fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
 /// `oism` signal (`Constant`, `Sine`,
 /// `Sines`, `RandomBounded`, `TanhState`), or any callable `gamma(t, x) -> array (m,)` (x the
 /// stacked true state) — called once per sample with the GIL re-taken, so slower than the
-/// built-in signals (measured on spec §6: ≈ 3 µs per sample against ≈ 0.6–0.8 µs for the whole
+/// built-in signals (measured on docs/method.md §6: ≈ 3 µs per sample against ≈ 0.6–0.8 µs for the whole
 /// loop with a built-in γ); its exception becomes `InvalidValueError(name="gamma")`
 /// (the original chained as `__cause__`), a wrong length a `ShapeError`. `T`: final time
 /// (default the design horizon). `full_state`: feed the controller the true state (baseline).
