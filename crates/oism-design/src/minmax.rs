@@ -234,20 +234,8 @@ impl Oracle {
                 sched.motion(x0)
             }
             Oracle::Structured { st, panels, d } => {
-                let t0 = std::time::Instant::now();
                 let sw = st.solve(lambda, panels, d, false)?;
-                let t1 = t0.elapsed();
-                let mo = sw.motion(st, x0, panels, d);
-                if std::env::var_os("OISM_DEBUG").is_some() {
-                    eprintln!(
-                        "structured sweep: {} panels, {} orders, sweep {:?}, motion {:?}",
-                        panels.len() - 1,
-                        sw.orders,
-                        t1,
-                        t0.elapsed() - t1
-                    );
-                }
-                mo
+                sw.motion(st, x0, panels, d)
             }
         };
         let motion = match motion {
@@ -305,15 +293,6 @@ impl Search {
             .map(|(h, l)| h * l)
             .sum();
         let upper = col.costs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        if std::env::var_os("OISM_DEBUG").is_some() {
-            eprintln!(
-                "iter {}: lambda {:?} D {:.13} J {:.13}",
-                self.history.len() + 1,
-                col.lambda,
-                dual,
-                upper
-            );
-        }
         self.history.push(Iterate {
             lambda: col.lambda.clone(),
             costs: col.costs.clone(),
