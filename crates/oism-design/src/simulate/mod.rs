@@ -1,0 +1,539 @@
+//! The closed loop in simulation (docs/method.md §5, §5.2): the controller of `oism_core` fed
+//! `y = C x` at each sample by plants advanced *exactly* over the sample, with a zero-order hold
+//! on u, γ and d.
+//!
+//! The parts, each in its own file: the γ signals and the rng they and the output noise use
+//! (`gamma.rs`: [`Gamma`], [`Amplitude`], [`Sine`], [`SplitMix64`]); the exact discretisation and
+//! the plant simulator (`plant.rs`: [`discretise`], [`PlantSim`]); the run summary and its checks
+//! against the design's promise (`summary.rs`: [`Summary`], [`Check`], [`Promise`]). This file
+//! holds the options, [`simulate`](fn@simulate) / [`simulate_with`] and the loop.
+//!
+//! **Result and divergence.** [`simulate`](fn@simulate) returns `Err` only for bad input or a
+//! failing [`Gamma::Function`]; a diverging loop (the controller's [`Error::Divergence`], or the
+//! plant's state non-finite or above the controller's divergence limit) returns `Ok` with the
+//! partial [`Trajectory`] up to and including the failing sample, and the error in
+//! [`Trajectory::diverged`].
+use nalgebra::DMatrix;
+use oism_core::{Controller, Error, Result, State};
+use serde::{Deserialize, Serialize};
+
+mod gamma;
+mod plant;
+mod summary;
+
+pub use gamma::{Amplitude, Gamma, GammaFn, Sine, SplitMix64};
+pub use plant::{discretise, Discrete, PlantSim};
+use summary::checks;
+pub use summary::{Check, Promise, Summary, CONVERGED_TOL, COST_TOL, SLIDING_TOL};
+
+/// The LQ weights of docs/method.md §4, for the achieved costs, with the designed costs to compare.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CostWeights {
+    /// Q_a per plant.
+    #[serde(with = "oism_core::serde_mat::list")]
+    pub q: Vec<DMatrix<f64>>,
+    /// G_a per plant (terminal).
+    #[serde(with = "oism_core::serde_mat::list")]
+    pub g: Vec<DMatrix<f64>>,
+    /// R.
+    #[serde(with = "oism_core::serde_mat")]
+    pub r: DMatrix<f64>,
+    /// The designed h_a(λ*), if known.
+    #[serde(default)]
+    pub designed: Option<Vec<f64>>,
+    /// The designed value J(λ*) = max_a h_a, if known.
+    #[serde(default)]
+    pub designed_value: Option<f64>,
+}
+
+impl CostWeights {
+    /// The weights of a system, with the designed costs of a min-max design if given.
+    pub fn from_system(sys: &crate::MultiPlant, design: Option<&crate::MinMaxDesign>) -> Self {
+        CostWeights {
+            q: sys.plants.iter().map(|p| p.q.clone()).collect(),
+            g: sys.plants.iter().map(|p| p.g.clone()).collect(),
+            r: sys.r.clone(),
+            designed: design.map(|d| d.costs.clone()),
+            designed_value: design.map(|d| d.value),
+        }
+    }
+}
+
+/// Options of [`simulate_with`].
+#[derive(Clone, Debug)]
+pub struct SimOptions {
+    /// Final time (default: the controller's horizon).
+    pub horizon: Option<f64>,
+    /// Feed the controller the true state (the Fig. 5 baseline).
+    pub full_state: bool,
+    /// Record every this many samples (≥ 1); the last sample is always recorded.
+    pub record_every: usize,
+    /// The controller's estimate x̃(0) (default zero).
+    pub x_tilde0: Option<Vec<f64>>,
+    /// LQ weights for the achieved costs.
+    pub costs: Option<CostWeights>,
+    /// Start of the "settled" window for [`Summary::settled_error`] (default: half the horizon).
+    pub settle_time: Option<f64>,
+    /// Tolerance on `|x − x̂|` for [`Summary::settling_time`] (default: 5 % of max |x|).
+    pub settle_tol: Option<f64>,
+    /// Standard deviation of white Gaussian noise added to each output sample the controller
+    /// sees (0: none). The plant and the costs are not affected.
+    pub noise: f64,
+    /// Seed of the output noise.
+    pub noise_seed: u64,
+    /// What the controller was designed for, to check the run against ([`Summary::checks`]).
+    pub promise: Option<Promise>,
+    /// The true plants, when they differ from the controller's model (model error studies).
+    pub true_plant: Option<oism_core::StackedPlant>,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            horizon: None,
+            full_state: false,
+            record_every: 1,
+            x_tilde0: None,
+            costs: None,
+            settle_time: None,
+            settle_tol: None,
+            noise: 0.0,
+            noise_seed: 0,
+            promise: None,
+            true_plant: None,
+        }
+    }
+}
+
+/// Rows of `width` numbers (row-major), one row per recorded sample.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Series {
+    /// Numbers per row.
+    pub width: usize,
+    /// Row-major data.
+    pub data: Vec<f64>,
+}
+
+impl Series {
+    fn with_rows(width: usize, rows: usize) -> Self {
+        Series {
+            width,
+            data: Vec::with_capacity(width * rows),
+        }
+    }
+    fn push(&mut self, row: &[f64]) {
+        self.data.extend_from_slice(row);
+    }
+    /// Rows.
+    pub fn rows(&self) -> usize {
+        self.data.len().checked_div(self.width).unwrap_or(0)
+    }
+    /// Row i.
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.data[i * self.width..(i + 1) * self.width]
+    }
+    /// As a matrix (rows × width).
+    pub fn to_matrix(&self) -> DMatrix<f64> {
+        DMatrix::from_row_slice(self.rows(), self.width, &self.data)
+    }
+}
+
+/// A recorded run. Rows are recorded samples.
+#[derive(Clone, Debug, Default)]
+pub struct Trajectory {
+    /// Times.
+    pub t: Vec<f64>,
+    /// True state (n̄).
+    pub x: Series,
+    /// Estimate x̂ (n̄; equal to x in a full-state run).
+    pub x_hat: Series,
+    /// Output (p̄).
+    pub y: Series,
+    /// Applied control u (m).
+    pub u: Series,
+    /// u0 (m).
+    pub u0: Series,
+    /// u1 (m).
+    pub u1: Series,
+    /// s (m).
+    pub s: Series,
+    /// `u0(x) = −(K x + k)` at the true state (m), for the Fig. 5 comparison.
+    pub u0_true: Series,
+    /// γ (m).
+    pub gamma: Series,
+    /// Summary numbers.
+    pub summary: Summary,
+    /// The divergence that stopped the run, if any (the series end at the failing sample).
+    pub diverged: Option<Error>,
+}
+
+fn quad(q: &DMatrix<f64>, x: &[f64]) -> f64 {
+    let n = x.len();
+    let mut acc = 0.0;
+    for j in 0..n {
+        let mut col = 0.0;
+        for i in 0..n {
+            col += q[(i, j)] * x[i];
+        }
+        acc += col * x[j];
+    }
+    acc
+}
+
+/// [`simulate_with`] with `horizon`, `full_state` and `record_every`, other options default.
+pub fn simulate(
+    ctrl: &Controller,
+    x0_true: &[f64],
+    gamma: &Gamma,
+    horizon: f64,
+    full_state: bool,
+    record_every: usize,
+) -> Result<Trajectory> {
+    simulate_with(
+        ctrl,
+        x0_true,
+        gamma,
+        &SimOptions {
+            horizon: Some(horizon),
+            full_state,
+            record_every,
+            ..Default::default()
+        },
+    )
+}
+
+/// Runs the closed loop from the true initial state `x0_true` (n̄) to the horizon.
+pub fn simulate_with(
+    ctrl: &Controller,
+    x0_true: &[f64],
+    gamma: &Gamma,
+    opts: &SimOptions,
+) -> Result<Trajectory> {
+    let plant = ctrl.plant();
+    let (n, p, m, np) = (plant.n(), plant.p(), plant.m(), plant.n_plants());
+    let dt = ctrl.dt();
+    if x0_true.len() != n {
+        return Err(Error::shape(
+            "x0",
+            format!("({n},)"),
+            format!("({},)", x0_true.len()),
+        ));
+    }
+    oism_core::error::check_finite("x0", x0_true)?;
+    gamma.validate(m, n)?;
+    let horizon = opts.horizon.unwrap_or(ctrl.config().horizon);
+    if !(horizon.is_finite() && horizon >= 0.0) {
+        return Err(Error::value(
+            "horizon",
+            format!("{horizon} must be finite and >= 0"),
+        ));
+    }
+    if opts.record_every == 0 {
+        return Err(Error::value("record_every", "must be >= 1"));
+    }
+    if !(opts.noise.is_finite() && opts.noise >= 0.0) {
+        return Err(Error::value(
+            "noise",
+            format!("{} must be finite and >= 0", opts.noise),
+        ));
+    }
+    let xo = plant.x_offsets().to_vec();
+    let yo = plant.y_offsets().to_vec();
+    if let Some(w) = &opts.costs {
+        if w.q.len() != np || w.g.len() != np {
+            return Err(Error::shape(
+                "costs.q/g",
+                format!("{np} matrices"),
+                format!("{}/{}", w.q.len(), w.g.len()),
+            ));
+        }
+        for a in 0..np {
+            let na = xo[a + 1] - xo[a];
+            crate::linalg::check_shape(&format!("costs.q[{a}]"), &w.q[a], na, na)?;
+            crate::linalg::check_shape(&format!("costs.g[{a}]"), &w.g[a], na, na)?;
+        }
+        crate::linalg::check_shape("costs.r", &w.r, m, m)?;
+    }
+    let steps = (horizon / dt).round() as usize;
+    let mut sim = match &opts.true_plant {
+        Some(tp) => PlantSim::with_plant(ctrl, tp, x0_true)?,
+        None => PlantSim::new(ctrl, x0_true)?,
+    };
+    let d_varies = ctrl.config().d.rows() > 1;
+    let settle_time = opts.settle_time.unwrap_or(0.5 * horizon);
+    let _ = &yo;
+
+    let mut y = vec![0.0; p];
+    let mut rng = SplitMix64::new(opts.noise_seed);
+    let noisy = opts.noise > 0.0;
+    let mut add_noise = |y: &mut [f64]| {
+        if noisy {
+            y.iter_mut().for_each(|v| *v += opts.noise * rng.normal());
+        }
+    };
+    sim.output(&mut y);
+    add_noise(&mut y);
+    // The first step sees the same (noisy) y(0) as the initial state: s(0) = 0 exactly.
+    let y0 = y.clone();
+    let mut st = State::new(ctrl, &y, opts.x_tilde0.as_deref())?;
+    let (t_c, t_c_designed) = match ctrl.observer().convergence_time() {
+        Some(t) if !opts.full_state => (t, true),
+        _ => (0.05 * horizon, false),
+    };
+    let bound = ctrl.observer().finite_time().map(|f| f.bound().clone());
+    let gca_rm = oism_core::num::row_major(plant.gca());
+    let gca_f = plant.gca().norm();
+    let b_min = bound.as_ref().map_or(0.0, |b| match b {
+        oism_core::Profile::Constant(c) => *c,
+        oism_core::Profile::Exp { c0, c1, .. } => c0 + c1.min(0.0),
+        oism_core::Profile::Table(t) => t.values.iter().copied().fold(f64::INFINITY, f64::min),
+    });
+    let prior_error = {
+        let xt = opts.x_tilde0.clone().unwrap_or_else(|| vec![0.0; n]);
+        oism_core::num::norm(
+            &x0_true
+                .iter()
+                .zip(&xt)
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+        )
+    };
+    let mut max_err_b: Option<f64> = bound.as_ref().map(|_| 0.0);
+    let mut min_margin = f64::INFINITY;
+    let mut max_gamma = 0.0f64;
+    let mut converged_error = 0.0f64;
+    let mut initial_error = 0.0;
+    let mut gerr = vec![0.0; m];
+    let mut u = vec![0.0; m];
+    let mut g = vec![0.0; m];
+    let mut d = vec![0.0; n];
+    let mut row = vec![0.0; m * (n + 1)];
+    let mut u0x = vec![0.0; m];
+    let mut ug = vec![0.0; m];
+
+    // Recorded rows, reserved up front (no reallocation while the loop runs).
+    let rows = steps / opts.record_every + 2;
+    let mut tr = Trajectory {
+        t: Vec::with_capacity(rows),
+        x: Series::with_rows(n, rows),
+        x_hat: Series::with_rows(n, rows),
+        y: Series::with_rows(p, rows),
+        u: Series::with_rows(m, rows),
+        u0: Series::with_rows(m, rows),
+        u1: Series::with_rows(m, rows),
+        s: Series::with_rows(m, rows),
+        u0_true: Series::with_rows(m, rows),
+        gamma: Series::with_rows(m, rows),
+        ..Default::default()
+    };
+    let mut sm = Summary {
+        settle_time,
+        settled_error_per_plant: vec![0.0; np],
+        ..Default::default()
+    };
+    let mut running = vec![0.0; np];
+    // ∫ u0'R u0 and ∫ u'R u (the effort), Σ |Δu1| (the chattering).
+    let (mut effort_u0, mut effort_u, mut u1_tv) = (0.0, 0.0, 0.0);
+    let mut u1_prev = vec![0.0; m];
+    let limit = ctrl.config().divergence_limit;
+    let mut err = vec![0.0; n];
+
+    for j in 0..=steps {
+        crate::interrupt::poll()?;
+        let t = j as f64 * dt;
+        if j == 0 {
+            y.copy_from_slice(&y0);
+        } else {
+            sim.output(&mut y);
+            add_noise(&mut y);
+        }
+        let x = sim.x();
+        let xn_norm = oism_core::num::norm(x);
+        if !(xn_norm.is_finite() && xn_norm <= limit) {
+            let (pl, v) = plant.worst_block(x);
+            tr.diverged = Some(Error::Divergence {
+                t,
+                step: j,
+                plant: pl,
+                quantity: "x".into(),
+                value: v,
+            });
+            break;
+        }
+        let res = if opts.full_state {
+            ctrl.step_full_state(&mut st, j, &y, x, &mut u)
+        } else {
+            ctrl.step(&mut st, j, &y, &mut u)
+        };
+        if let Err(e) = res {
+            if matches!(e, Error::Divergence { .. }) {
+                tr.diverged = Some(e);
+                break;
+            }
+            return Err(e);
+        }
+        gamma.eval(t, x, &mut g)?;
+        let record = j % opts.record_every == 0 || j == steps;
+        let settled = t >= settle_time;
+        if record || settled {
+            ctrl.lq_control(t, x, &mut row, &mut u0x);
+        }
+        // Summary over every sample.
+        sm.steps = j;
+        sm.max_abs_s = sm.max_abs_s.max(oism_core::num::norm(st.s()));
+        sm.max_beta_dt = sm.max_beta_dt.max(st.beta() * dt);
+        sm.max_state = sm.max_state.max(xn_norm);
+        for i in 0..n {
+            err[i] = x[i] - st.x_hat()[i];
+        }
+        let en = oism_core::num::norm(&err);
+        if j == 0 {
+            initial_error = en;
+        }
+        if t >= t_c - 1e-9 * dt {
+            converged_error = converged_error.max(en);
+        }
+        // b(t) ≥ min b: the table is read only when the sample could set a new maximum.
+        if let (Some(b), Some(mb)) = (&bound, max_err_b.as_mut()) {
+            if en.is_nan() || en > *mb * 2.0 * b_min {
+                *mb = mb.max(en / (2.0 * b.eval(t)));
+            }
+        }
+        let gn = oism_core::num::norm(&g);
+        max_gamma = max_gamma.max(gn);
+        // |GCA e| ≤ ‖GCA‖_F |e|: the product only when the sample could set a new minimum.
+        let slack = st.beta() - gn;
+        let lower = slack - gca_f * en;
+        if lower.is_nan() || lower < min_margin {
+            oism_core::num::mat_vec(&gca_rm, &err, &mut gerr);
+            min_margin = min_margin.min(slack - oism_core::num::norm(&gerr));
+        }
+        if settled {
+            sm.settled_error = sm.settled_error.max(en);
+            let gap: f64 = st
+                .u0()
+                .iter()
+                .zip(&u0x)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+            sm.settled_u0_gap = sm.settled_u0_gap.max(gap);
+            for a in 0..np {
+                sm.settled_error_per_plant[a] =
+                    sm.settled_error_per_plant[a].max(oism_core::num::norm(&err[xo[a]..xo[a + 1]]));
+            }
+        }
+        if let Some(w) = &opts.costs {
+            let wx = if j == 0 || j == steps { 0.5 * dt } else { dt };
+            let ucost = if j < steps {
+                dt * quad(&w.r, st.u0())
+            } else {
+                0.0
+            };
+            effort_u0 += ucost;
+            if j < steps {
+                effort_u += dt * quad(&w.r, &u);
+            }
+            for a in 0..np {
+                let xa = &x[xo[a]..xo[a + 1]];
+                running[a] += wx * quad(&w.q[a], xa) + ucost;
+                if j == steps {
+                    running[a] = 0.5 * running[a] + 0.5 * quad(&w.g[a], xa);
+                }
+            }
+        }
+        if j > 0 {
+            u1_tv += st
+                .u1()
+                .iter()
+                .zip(&u1_prev)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+        }
+        u1_prev.copy_from_slice(st.u1());
+        if record {
+            tr.t.push(t);
+            tr.x.push(x);
+            tr.x_hat.push(st.x_hat());
+            tr.y.push(&y);
+            tr.u.push(&u);
+            tr.u0.push(st.u0());
+            tr.u1.push(st.u1());
+            tr.s.push(st.s());
+            tr.u0_true.push(&u0x);
+            tr.gamma.push(&g);
+        }
+        if j == steps {
+            break;
+        }
+        // Advance the plants exactly over the sample (ZOH on u, γ, d).
+        if d_varies {
+            ctrl.config().d.eval_into(t, &mut d);
+        }
+        for i in 0..m {
+            ug[i] = u[i] + g[i];
+        }
+        sim.advance(&ug, &d);
+    }
+    // Settling time from the recorded samples.
+    let tol = opts.settle_tol.unwrap_or(0.05 * sm.max_state);
+    sm.settle_tol = tol;
+    let mut settled_from: Option<f64> = None;
+    for i in 0..tr.t.len() {
+        let e: f64 =
+            tr.x.row(i)
+                .iter()
+                .zip(tr.x_hat.row(i))
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+        if e > tol {
+            settled_from = None;
+        } else if settled_from.is_none() {
+            settled_from = Some(tr.t[i]);
+        }
+    }
+    sm.settling_time = settled_from;
+    if let (Some(w), None) = (&opts.costs, &tr.diverged) {
+        let worst = running.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        sm.worst_cost = Some(worst);
+        // A relative error needs a designed cost > 0 (x0 = 0 and d = 0 design costs of 0):
+        // None otherwise, never ±∞ or NaN.
+        if let Some(des) = &w.designed {
+            let rel: Vec<f64> = running.iter().zip(des).map(|(a, b)| a / b - 1.0).collect();
+            if des.iter().all(|b| *b > 0.0) && rel.iter().all(|r| r.is_finite()) {
+                sm.cost_rel_error = Some(rel);
+            }
+        }
+        if let Some(v) = w.designed_value {
+            sm.worst_cost_rel_error = Some(worst / v - 1.0).filter(|r| v > 0.0 && r.is_finite());
+        }
+        let (e0, e) = (0.5 * effort_u0, 0.5 * effort_u);
+        let applied: Vec<f64> = running.iter().map(|h| h - e0 + e).collect();
+        sm.worst_applied_cost = Some(applied.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+        sm.applied_costs = Some(applied);
+        sm.effort_u0 = Some(e0);
+        sm.effort_u = Some(e);
+        sm.costs = Some(running);
+        sm.designed_costs = w.designed.clone();
+        sm.designed_value = w.designed_value;
+    }
+    sm.u1_variation_rate = if sm.steps > 0 {
+        u1_tv / (sm.steps as f64 * dt)
+    } else {
+        0.0
+    };
+    sm.t_c = t_c;
+    sm.t_c_designed = t_c_designed;
+    sm.converged_error = converged_error;
+    sm.initial_error = initial_error;
+    sm.prior_error = prior_error;
+    sm.max_error_over_bound = max_err_b;
+    sm.min_sliding_margin = min_margin;
+    sm.max_gamma = max_gamma;
+    sm.fallback_time = st.observer().fallback_sample().map(|k| k as f64 * dt);
+    sm.checks = checks(ctrl, &sm, opts, x0_true, horizon, tr.diverged.is_some());
+    tr.summary = sm;
+    Ok(tr)
+}

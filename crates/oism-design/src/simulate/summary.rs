@@ -1,0 +1,287 @@
+//! What a run measured and how it holds against the design's promise: [`Summary`] (over every
+//! sample), the [`Promise`] (the bound q of A2, μ of A3, the design's x(0); docs/method.md §1.1)
+//! and the [`Check`]s with their tolerances (estimate converged by t_c, §3; sliding kept, |s| of
+//! order β·dt, §2 and §5.2; achieved cost within [`COST_TOL`] of the min-max value, §4).
+use super::SimOptions;
+use oism_core::Controller;
+use serde::Serialize;
+
+/// What a controller promises and under which assumptions (for [`Summary::checks`]).
+#[derive(Clone, Debug, Default)]
+pub struct Promise {
+    /// The bound q(t) ≥ |γ(t)| of A2 it was tuned for (its largest value if a table).
+    pub q: Option<f64>,
+    /// The bound μ ≥ |x_a(0)| of A3.
+    pub mu: Option<f64>,
+    /// The design's nominal x(0): the designed costs are promised from it.
+    pub x0: Option<Vec<f64>>,
+}
+
+/// One check of a run against the design's promise.
+#[derive(Clone, Debug, Serialize)]
+pub struct Check {
+    /// Its name.
+    pub name: String,
+    /// Passed (true), failed (false) or not applicable to this run (None).
+    pub passed: Option<bool>,
+    /// The measured figure (None when not measured).
+    pub value: Option<f64>,
+    /// The threshold it is held against (None when there is none).
+    pub threshold: Option<f64>,
+    /// What was measured, against what.
+    pub detail: String,
+}
+
+/// Relative error `|x − x̂| / max|x|` allowed from t_c on.
+pub const CONVERGED_TOL: f64 = 0.01;
+/// `max|s| / (max β·dt)` allowed.
+pub const SLIDING_TOL: f64 = 5.0;
+/// Achieved worst cost over the designed value, minus one, allowed.
+pub const COST_TOL: f64 = 0.02;
+
+/// Summary numbers of a run (over *every* sample, not only the recorded ones).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Summary {
+    /// Samples stepped.
+    pub steps: usize,
+    /// max |s| over all samples.
+    pub max_abs_s: f64,
+    /// max β(t)·dt (for comparison with max |s|).
+    pub max_beta_dt: f64,
+    /// max |x| over all samples.
+    pub max_state: f64,
+    /// The start of the settled window.
+    pub settle_time: f64,
+    /// max |x − x̂| over samples with t ≥ settle_time.
+    pub settled_error: f64,
+    /// max |u0(x̂) − u0(x)| over samples with t ≥ settle_time.
+    pub settled_u0_gap: f64,
+    /// The tolerance used for `settling_time`.
+    pub settle_tol: f64,
+    /// The first recorded time after which `|x − x̂| ≤ settle_tol` at every later sample (None
+    /// if it never settles).
+    pub settling_time: Option<f64>,
+    /// max |x − x̂| per plant over t ≥ settle_time.
+    pub settled_error_per_plant: Vec<f64>,
+    /// Achieved h_a (if weights were given): ½ x_a(T)'G_a x_a(T) + ½ ∫ x_a'Q_a x_a + u0'R u0,
+    /// trapezoid on x and exact on the held u0, over every sample. The design's functional: it
+    /// charges u0 only, as the paper does (u1 is in `effort_u` and `applied_costs`).
+    pub costs: Option<Vec<f64>>,
+    /// max_a of the achieved costs.
+    pub worst_cost: Option<f64>,
+    /// Designed h_a(λ*).
+    pub designed_costs: Option<Vec<f64>>,
+    /// Designed value.
+    pub designed_value: Option<f64>,
+    /// achieved/designed − 1 per plant (None when a designed cost is 0, or not finite).
+    pub cost_rel_error: Option<Vec<f64>>,
+    /// worst achieved / designed value − 1 (None when the designed value is 0, or not finite).
+    pub worst_cost_rel_error: Option<f64>,
+    /// ½ ∫ u0'R u0 dt (if weights were given): the control energy the design's functional
+    /// charges, and the one inside `costs`.
+    pub effort_u0: Option<f64>,
+    /// ½ ∫ u'R u dt with the applied u = u0 + u1 (if weights were given): what the actuator
+    /// spends, the switching term included.
+    pub effort_u: Option<f64>,
+    /// h_a with the applied u = u0 + u1 in place of u0: `costs − effort_u0 + effort_u`.
+    pub applied_costs: Option<Vec<f64>>,
+    /// max_a of `applied_costs`.
+    pub worst_applied_cost: Option<f64>,
+    /// Chattering: the total variation of u1 per second, `Σ_k |u1(t_{k+1}) − u1(t_k)| / T`
+    /// over every sample (a discontinuous u1 that switches every sample gives ≈ 2β/dt).
+    pub u1_variation_rate: f64,
+    /// The time from which the estimate is checked: the designed t_c, or 0.05 T for an
+    /// observer that designs none.
+    pub t_c: f64,
+    /// Whether `t_c` was designed (false: the 0.05 T stand-in).
+    pub t_c_designed: bool,
+    /// max |x − x̂| over samples with t ≥ t_c.
+    pub converged_error: f64,
+    /// |x(0) − x̂(0)|.
+    pub initial_error: f64,
+    /// |x(0) − x̃(0)| (the prior's error).
+    pub prior_error: f64,
+    /// max over t of |x − x̂| / (2 b(t)), b the a-priori bound (finite-time observer only).
+    pub max_error_over_bound: Option<f64>,
+    /// min over t of β(t) − |γ(t)| − |G C A (x − x̂)|: the sliding condition's margin.
+    pub min_sliding_margin: f64,
+    /// max |γ(t)|.
+    pub max_gamma: f64,
+    /// When the finite-time observer fell back to the prior x̃ (its estimates contradicted the
+    /// data: model error or noise beyond the design), if it did.
+    pub fallback_time: Option<f64>,
+    /// The run against the design's promise: estimate converged by t_c, sliding kept, cost
+    /// within 2 % of the design, and the assumptions (|γ| ≤ q, |x_a(0)| ≤ μ, T within the
+    /// design's horizon).
+    pub checks: Vec<Check>,
+}
+
+impl Summary {
+    /// The checks that failed.
+    pub fn failed_checks(&self) -> impl Iterator<Item = &Check> {
+        self.checks.iter().filter(|c| c.passed == Some(false))
+    }
+}
+
+/// The run against the promise (see [`Summary::checks`]).
+pub(super) fn checks(
+    ctrl: &Controller,
+    sm: &Summary,
+    opts: &SimOptions,
+    x0: &[f64],
+    horizon: f64,
+    diverged: bool,
+) -> Vec<Check> {
+    let mut out = vec![];
+    let check =
+        |name: &str, passed: Option<bool>, value: f64, threshold: f64, detail: String| Check {
+            name: name.into(),
+            passed,
+            value: value.is_finite().then_some(value),
+            threshold: threshold.is_finite().then_some(threshold),
+            detail,
+        };
+    if diverged {
+        out.push(check(
+            "diverged",
+            Some(false),
+            f64::NAN,
+            0.0,
+            "the loop diverged before the horizon".into(),
+        ));
+    }
+    if opts.full_state {
+        out.push(check(
+            "estimate_converged",
+            None,
+            0.0,
+            CONVERGED_TOL,
+            "full-state run: no estimate".into(),
+        ));
+    } else {
+        let rel = sm.converged_error / sm.max_state.max(f64::MIN_POSITIVE);
+        out.push(check(
+            "estimate_converged",
+            Some(rel <= CONVERGED_TOL && !diverged),
+            rel,
+            CONVERGED_TOL,
+            format!(
+                "max|x − x̂| / max|x| over t >= t_c = {:.4} s ({})",
+                sm.t_c,
+                if sm.t_c_designed {
+                    "designed"
+                } else {
+                    "no designed t_c: 0.05 T"
+                }
+            ),
+        ));
+    }
+    if let Some(t) = sm.fallback_time {
+        out.push(check(
+            "estimate_consistent",
+            Some(false),
+            t,
+            f64::NAN,
+            format!("the finite-time estimates contradicted the data at t = {t:.4} s (model error or noise beyond the design): x̂ fell back to the prior x̃"),
+        ));
+    }
+    // Output noise enters s = G y + σ directly: its own part, 6σ‖G‖√p̄, is allowed on top.
+    let noise_s = 6.0
+        * opts.noise
+        * oism_core::num::norm(ctrl.plant().g().as_slice())
+        * (ctrl.p() as f64).sqrt();
+    let ratio = sm.max_abs_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);
+    let allowed = SLIDING_TOL + noise_s / sm.max_beta_dt.max(f64::MIN_POSITIVE);
+    out.push(check(
+        "sliding_kept",
+        Some(ratio <= allowed && !diverged),
+        ratio,
+        allowed,
+        format!(
+            "max|s| / (max β·dt) over the run (min β − |γ| − |GCA(x − x̂)| = {:.3e}{})",
+            sm.min_sliding_margin,
+            if opts.noise > 0.0 {
+                "; the output noise's own part of s allowed"
+            } else {
+                ""
+            }
+        ),
+    ));
+    let des_x0 = opts.promise.as_ref().and_then(|p| p.x0.as_ref());
+    let design_horizon = ctrl.config().horizon;
+    let same_x0 = des_x0.is_some_and(|d| {
+        d.len() == x0.len()
+            && d.iter()
+                .zip(x0)
+                .all(|(a, b)| (a - b).abs() <= 1e-12 * (1.0 + a.abs()))
+    });
+    match (sm.worst_cost, sm.designed_value) {
+        (Some(w), Some(v))
+            if v > 0.0 && same_x0 && (horizon - design_horizon).abs() <= 0.5 * ctrl.dt() =>
+        {
+            let rel = w / v - 1.0;
+            out.push(check(
+                "cost",
+                Some(rel <= COST_TOL),
+                rel,
+                COST_TOL,
+                format!("worst achieved cost {w:.6} against the designed V* = {v:.6}"),
+            ));
+        }
+        _ => out.push(check(
+            "cost",
+            None,
+            f64::NAN,
+            COST_TOL,
+            "not applicable: the design's cost is promised from its own x(0) over its horizon"
+                .into(),
+        )),
+    }
+    let promise = opts.promise.clone().unwrap_or_default();
+    match promise.q {
+        Some(q) => out.push(check(
+            "gamma_within_q",
+            Some(sm.max_gamma <= q * (1.0 + 1e-12)),
+            sm.max_gamma,
+            q,
+            format!("max|γ(t)| against the q = {q} the gains were tuned for (A2)"),
+        )),
+        None => out.push(check(
+            "gamma_within_q",
+            None,
+            sm.max_gamma,
+            f64::NAN,
+            "no q known".into(),
+        )),
+    }
+    match promise.mu {
+        Some(mu) => {
+            let xo = ctrl.plant().x_offsets();
+            let worst = (0..xo.len() - 1)
+                .map(|a| oism_core::num::norm(&x0[xo[a]..xo[a + 1]]))
+                .fold(0.0, f64::max);
+            out.push(check(
+                "x0_within_mu",
+                Some(worst <= mu * (1.0 + 1e-12)),
+                worst,
+                mu,
+                format!("max_a |x_a(0)| against μ = {mu} (A3)"),
+            ))
+        }
+        None => out.push(check(
+            "x0_within_mu",
+            None,
+            f64::NAN,
+            f64::NAN,
+            "no μ known".into(),
+        )),
+    }
+    out.push(check(
+        "horizon_within_design",
+        Some(horizon <= design_horizon + 0.5 * ctrl.dt()),
+        horizon,
+        design_horizon,
+        "T of the run against the design's horizon (the schedule is held beyond it)".into(),
+    ));
+    out
+}
