@@ -26,7 +26,8 @@ pub use plant::{discretise, Discrete, PlantSim};
 use summary::checks;
 pub use summary::{Check, Promise, Summary, CONVERGED_TOL, COST_TOL, SLIDING_TOL};
 
-/// The LQ weights of docs/method.md §4, for the achieved costs, with the designed costs to compare.
+/// The LQ weights of docs/method.md §4, for the achieved costs, with the designed costs to
+/// compare.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CostWeights {
     /// Q_a per plant.

@@ -38,9 +38,9 @@ pub fn discretise(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> Discrete {
     }
 }
 
-/// The stacked plants advanced exactly over one sample (docs/method.md §5.2), allocation-free: per plant
-/// `x_a ← Φ_a x_a + Γ_a (u + γ) + Δ_a d_a` with the matrices of [`discretise`] stored
-/// row-major, and `y = C x` block by block. `Δ_a d_a` is precomputed when d is constant.
+/// The stacked plants advanced exactly over one sample (docs/method.md §5.2), allocation-free:
+/// per plant `x_a ← Φ_a x_a + Γ_a (u + γ) + Δ_a d_a` with the matrices of [`discretise`]
+/// stored row-major, and `y = C x` block by block. `Δ_a d_a` is precomputed when d is constant.
 #[derive(Clone, Debug)]
 pub struct PlantSim {
     n: usize,
