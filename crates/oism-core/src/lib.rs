@@ -12,12 +12,12 @@
 extern crate alloc;
 
 pub mod error;
-pub mod finite_time;
 pub mod gains;
 pub mod r#loop;
 pub mod model;
 pub mod num;
 pub mod observer;
+pub use observer::finite_time;
 pub mod oism;
 pub mod schedule;
 #[cfg(feature = "serde")]
