@@ -6,7 +6,7 @@
 //! [`State`] is made, and `step` never allocates.
 //!
 //! Modules follow the paper's parts: [`model`] (the stacked plant, §II–III), [`oism`] (the output
-//! integral sliding mode, §III), [`observer`] (the hierarchical observer, §IV), [`gains`] (time
+//! integral sliding mode, §III), [`observer`] (the Luenberger prior and its estimators, one module each, §IV), [`gains`] (time
 //! profiles of β and M_k) and `loop` ([`Controller`], [`State`]: configuration, state and the step, spec §5).
 #![cfg_attr(not(feature = "std"), no_std)]
 extern crate alloc;

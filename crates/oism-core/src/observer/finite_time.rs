@@ -1,4 +1,4 @@
-//! The finite-time estimate of the Luenberger error (the default observer, docs/observer.md).
+//! The finite-time estimate of the Luenberger error (the default observer, docs/method.md §3.2, measured in docs/observer.md).
 //!
 //! In sliding-compensated coordinates (`z = x − B s`, output `y_o = y − C B s`) the Luenberger
 //! error `r = z − z̃` has no unknown input. With `z̃` advanced *exactly* over each sample
