@@ -663,3 +663,57 @@ impl Observer {
         st.k += 1;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::PlantBlocks;
+
+    fn observer(plant: &StackedPlant, injection: Injection) -> Observer {
+        let cfg = ObserverConfig {
+            l_gain: DMatrix::zeros(plant.n(), plant.p()),
+            tau: 0.1,
+            filter_order: 1,
+            injection,
+            coordinates: Coordinates::Paper,
+            lag_compensation: false,
+        };
+        Observer::new(cfg, plant, 1e-3).unwrap()
+    }
+
+    /// Each estimator's state answers the accessors with its own buffers, and refuses to be
+    /// advanced by an observer of another kind (rather than reading buffers it does not have).
+    #[test]
+    #[should_panic(expected = "ObserverState used with an Observer of another estimator kind")]
+    fn a_state_belongs_to_its_estimator_kind() {
+        let plant = StackedPlant::new(vec![PlantBlocks {
+            a: DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, 0.0, 0.0, 1.0, -1.0, -2.0, -2.0]),
+            b: DMatrix::from_row_slice(3, 1, &[0.0, 0.0, 1.0]),
+            c: DMatrix::from_row_slice(2, 3, &[1.0, 0.0, 0.0, 0.0, 1.0, 0.2]),
+        }])
+        .unwrap();
+        let uv = observer(
+            &plant,
+            Injection::UnitVector {
+                gains: vec![Profile::Constant(1.0)],
+            },
+        );
+        let diff = observer(
+            &plant,
+            Injection::Differentiator {
+                lipschitz: Profile::Constant(1.0),
+                lambda: vec![],
+            },
+        );
+        let y0 = DVector::from_element(plant.p(), 0.5);
+        let x0 = DVector::zeros(plant.n());
+        let mut st = uv.init(&plant, &y0, &x0);
+        assert_eq!(st.zeta(1), &y0);
+        let ds = diff.init(&plant, &y0, &x0);
+        assert_eq!(ds.vbar(1), &DVector::zeros(plant.p()));
+        assert_eq!(ds.s_level(1), &DVector::zeros(plant.p()));
+        let mut x_hat = DVector::zeros(plant.n());
+        uv.estimate(&plant, &mut st, &y0, &mut x_hat);
+        diff.estimate(&plant, &mut st, &y0, &mut x_hat);
+    }
+}
