@@ -6,18 +6,19 @@
 //! [`State`] is made, and `step` never allocates.
 //!
 //! Modules follow the paper's parts: [`model`] (the stacked plant, §II–III), [`oism`] (the output
-//! integral sliding mode, §III), [`observer`] (the hierarchical observer, §IV), [`gains`] (time
-//! profiles of β and M_k) and `loop` ([`Controller`], [`State`]: configuration, state and the step, docs/method.md §5).
+//! integral sliding mode, §III), [`observer`] (the Luenberger prior and its estimators, one
+//! module each, §IV), [`gains`] (time profiles of β and M_k) and `loop` ([`Controller`],
+//! [`State`]: configuration, state and the step, docs/method.md §5).
 #![cfg_attr(not(feature = "std"), no_std)]
 extern crate alloc;
 
 pub mod error;
-pub mod finite_time;
 pub mod gains;
 pub mod r#loop;
 pub mod model;
 pub mod num;
 pub mod observer;
+pub use observer::finite_time;
 pub mod oism;
 pub mod schedule;
 #[cfg(feature = "serde")]
