@@ -78,7 +78,7 @@ impl PinvApply {
         let r = keep.len();
         let cost = d.iter().map(|b| b.len()).sum::<usize>() + r * (n + pp);
         // Below COLUMN_FORM_ROWS states the dense product runs by columns with its result in
-        // registers, which beats the block loops whatever the count (measured on spec §6).
+        // registers, which beats the block loops whatever the count (measured on docs/method.md §6).
         if n < num::COLUMN_FORM_ROWS || 4 * cost > 3 * n * pp {
             return None;
         }
