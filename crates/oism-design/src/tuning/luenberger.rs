@@ -1,0 +1,320 @@
+//! The Luenberger prior and its a-priori bound (docs/method.md §3.1): the gain **L** from the
+//! dual Riccati equation `Ã P + P Ã' − P C'C P + I = 0`, `L = P C'`, with `Â = Ã − L C` Hurwitz;
+//! **κ, η** from `Â'P_l + P_l Â = −I` (`κ = √cond(P_l)`, `η = 1/(2 λ_max(P_l))`, the paper's
+//! eq. (24)); `r_0 = √N μ + |x̃(0)|`; and the envelope **b(t)** `≥ |x − x̃(t)|`, with the bounds
+//! `b_M(t) ≥ sup_{s ≥ t} |M r(s)|` for every M the other gains need (GCA, CÃ^k, CÃ^kÂ,
+//! CÂ^{l+1}, I), tabulated on the grid of [`super::Grid`].
+use super::solvers::{care, lyap, norm2, norm2_upper};
+use super::spec::{Bound, BoundKind, ControllerSpec};
+use crate::model::MultiPlant;
+use nalgebra::DMatrix;
+use oism_core::{Error, Profile, Result, Table};
+
+/// L (given or from the dual CARE), `Â = Ã − L C` and the real parts of its eigenvalues,
+/// largest first; refuses a non-Hurwitz Â.
+pub(super) fn gain(
+    sys: &MultiPlant,
+    spec: &ControllerSpec,
+    overridden: &mut Vec<String>,
+) -> Result<(DMatrix<f64>, DMatrix<f64>, Vec<f64>)> {
+    let (n, p) = (sys.n(), sys.p());
+    let at = &sys.a_tilde;
+    let c = &sys.c;
+    let l_gain = match &spec.l_gain {
+        Some(lg) => {
+            crate::linalg::check_shape("l_gain", lg, n, p)?;
+            overridden.push("l_gain".to_string());
+            lg.clone()
+        }
+        None => {
+            let pp = care(
+                &at.transpose(),
+                &c.transpose(),
+                &DMatrix::identity(n, n),
+                &DMatrix::identity(p, p),
+            )?;
+            &pp * c.transpose()
+        }
+    };
+    let ahat = at - &l_gain * c;
+    let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(&ahat)
+        .map(|z| z.iter().map(|z| z.re).collect())
+        .unwrap_or_else(|| vec![f64::NAN; n]);
+    poles.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
+    if poles[0].is_nan() || poles[0] >= 0.0 {
+        return Err(Error::value(
+            "l_gain",
+            format!("Ã − L C is not Hurwitz (max Re λ = {:.3e})", poles[0]),
+        ));
+    }
+    Ok((l_gain, ahat, poles))
+}
+
+/// κ and η (given or from `Â'P + PÂ = −I`), checked `κ ≥ 1`, `η > 0`.
+pub(super) fn kappa_eta(
+    ahat: &DMatrix<f64>,
+    spec: &ControllerSpec,
+    overridden: &mut Vec<String>,
+) -> Result<(f64, f64)> {
+    let n = ahat.nrows();
+    // lyap solves A X + X A' + Q = 0, so pass A = Â'.
+    let pl = lyap(&ahat.transpose(), &DMatrix::identity(n, n))?;
+    let ev = crate::linalg::symmetric_eigenvalues(&pl)
+        .ok_or_else(|| Error::design("the Lyapunov solution of Â'P + PÂ = −I is not finite"))?;
+    let (emin, emax) = (ev.min(), ev.max());
+    let kappa = match spec.kappa {
+        Some(k) => {
+            overridden.push("kappa".into());
+            k
+        }
+        None => (emax / emin).sqrt(),
+    };
+    let eta = match spec.eta {
+        Some(e) => {
+            overridden.push("eta".into());
+            e
+        }
+        None => 1.0 / (2.0 * emax),
+    };
+    if !(kappa.is_finite() && kappa >= 1.0 && eta.is_finite() && eta > 0.0) {
+        return Err(Error::value(
+            "kappa/eta",
+            format!("need κ >= 1 and η > 0 (got κ = {kappa}, η = {eta})"),
+        ));
+    }
+    Ok((kappa, eta))
+}
+
+/// `r_0 = √N μ + |x̃(0)|` (A3), checking the shape of x̃(0).
+pub(super) fn r0(sys: &MultiPlant, spec: &ControllerSpec) -> Result<f64> {
+    let n = sys.n();
+    let xt0 = match &spec.x_tilde0 {
+        Some(v) => {
+            if v.len() != n {
+                return Err(Error::shape(
+                    "x_tilde0",
+                    format!("({n},)"),
+                    format!("({},)", v.len()),
+                ));
+            }
+            v.norm()
+        }
+        None => 0.0,
+    };
+    Ok((sys.n_plants() as f64).sqrt() * spec.mu + xt0)
+}
+
+/// The matrices M whose `|M r|` the gains bound, with their spectral norms.
+pub(super) struct Projections {
+    /// G C A.
+    pub gca: DMatrix<f64>,
+    /// `|G C A|`.
+    pub gca_norm: f64,
+    /// `|C Ã^k|`, k = 1..l.
+    pub c_atk: Vec<f64>,
+    /// `|C Ã^{k−1} B|`, k = 1..l.
+    pub c_atk1_b: Vec<f64>,
+    /// `|C Ã^k Â|`, k = 1..l.
+    pub c_atk_ahat: Vec<f64>,
+    /// `C Â^{l+1}`.
+    pub pa: DMatrix<f64>,
+    /// `|C Â^{l+1}|`.
+    pub c_ahat_l1_norm: f64,
+}
+
+/// The [`Projections`] of a system with Luenberger matrix Â.
+pub(super) fn projections(sys: &MultiPlant, ahat: &DMatrix<f64>) -> Projections {
+    let (n, l) = (sys.n(), sys.observability_index);
+    let at = &sys.a_tilde;
+    let c = &sys.c;
+    let gca = &sys.g * c * &sys.a;
+    let gca_norm = norm2(&gca);
+    let mut c_atk = vec![];
+    let mut c_atk1_b = vec![];
+    let mut c_atk_ahat = vec![];
+    let mut pw = DMatrix::<f64>::identity(n, n);
+    for _ in 1..=l {
+        c_atk1_b.push(norm2(&(c * &pw * &sys.b)));
+        pw = &pw * at;
+        c_atk.push(norm2(&(c * &pw)));
+        c_atk_ahat.push(norm2(&(c * &pw * ahat)));
+    }
+    let mut pa = c.clone();
+    for _ in 0..=l {
+        pa = &pa * ahat;
+    }
+    let c_ahat_l1_norm = norm2(&pa);
+    Projections {
+        gca,
+        gca_norm,
+        c_atk,
+        c_atk1_b,
+        c_atk_ahat,
+        pa,
+        c_ahat_l1_norm,
+    }
+}
+
+/// The grid step h and interval count of the bound's tables: the Lyapunov bound's grid
+/// follows its rate η, the envelope's has at least 500 intervals.
+pub(super) fn grid_of(spec: &ControllerSpec, horizon: f64, eta: f64) -> (f64, usize) {
+    match spec.bound {
+        BoundKind::Lyapunov => grid(horizon, eta, &spec.q),
+        BoundKind::Envelope => {
+            let (_, ng) = grid(horizon, 0.0, &spec.q);
+            let ng = ng.max(500);
+            (horizon / ng as f64, ng)
+        }
+    }
+}
+
+/// The tabulation grid of a profile over [0, horizon]: at least 200 intervals, and fine enough
+/// for the decay rate and for a table q.
+fn grid(horizon: f64, eta: f64, q: &Bound) -> (f64, usize) {
+    let mut h = horizon / 200.0;
+    if eta > 0.0 {
+        h = h.min(0.05 / eta);
+    }
+    if let Bound::Table(t) = q {
+        if t.rows() > 1 {
+            h = h.min(t.h);
+        }
+    }
+    let n = ((horizon / h).ceil() as usize).clamp(1, 100_000);
+    (horizon / n as f64, n)
+}
+
+/// `r0 · c_h · max_{j ≥ i−1} ‖M e^{Â j h}‖₂` for i = 0..=ng and each M, with
+/// `c_h = e^{‖Â‖ h} ≥ max_{θ ≤ h} ‖e^{Âθ}‖`: for |r(0)| ≤ r0, `|M r(s)| ≤` the value at t_i for
+/// every s ≥ t_i − h, so the table interpolated linearly between grid points bounds
+/// `sup_{s ≥ t} |M r(s)|` at every t in [0, T].
+fn envelope(
+    ahat: &DMatrix<f64>,
+    mats: &[DMatrix<f64>],
+    r0: f64,
+    h: f64,
+    ng: usize,
+) -> Vec<Vec<f64>> {
+    // nalgebra's matrix exponential squares ⌈log2 ‖Âh‖⌉ times: an overflowing norm would never
+    // end. Such a bound is infinite anyway (and refused as a non-finite table).
+    let scale = crate::linalg::safe_norm(ahat) * h;
+    if scale.is_nan() || scale >= 1e30 {
+        return vec![vec![f64::INFINITY; ng + 1]; mats.len()];
+    }
+    let step = (ahat * h).exp();
+    let ch = (norm2(ahat) * h).exp();
+    let n = ahat.nrows();
+    let mut e = DMatrix::<f64>::identity(n, n);
+    let mut norms = vec![vec![0.0; ng + 1]; mats.len()];
+    // M = I from n̄ ≥ 64 on: ‖E‖₂ ≤ √(‖E‖₁ ‖E‖_∞), O(n̄²) instead of an SVD per grid point
+    // (that SVD was most of the tuning time at N = 64); a bound is all the envelope needs.
+    let identity: Vec<bool> = mats
+        .iter()
+        .map(|m| n >= 64 && m.is_square() && m.nrows() == n && *m == DMatrix::identity(n, n))
+        .collect();
+    for j in 0..=ng {
+        if crate::interrupt::poll().is_err() {
+            break; // the caller's next poll reports the interrupt
+        }
+        for (k, m) in mats.iter().enumerate() {
+            norms[k][j] = if identity[k] {
+                norm2_upper(&e)
+            } else {
+                norm2(&(m * &e))
+            };
+        }
+        e = &e * &step;
+    }
+    norms
+        .into_iter()
+        .map(|v| {
+            let mut out = vec![0.0; ng + 1];
+            let mut run = 0.0f64;
+            for j in (0..=ng).rev() {
+                run = run.max(v[j]);
+                out[j] = run;
+            }
+            // Shift by one grid step (so that interpolation stays above the sup).
+            (0..=ng)
+                .map(|i| r0 * ch * out[i.saturating_sub(1)])
+                .collect()
+        })
+        .collect()
+}
+
+/// The tables `b_M(t_i) ≥ sup_{s ≥ t_i} |M r(s)|` on the grid, one per M of [`Projections`]
+/// (GCA, CÃ^k, CÃ^kÂ, CÂ^{l+1}, and I for |r| itself), and the profile b(t) of the last.
+pub(super) struct Bounds {
+    rows: Vec<Vec<f64>>,
+    l: usize,
+    /// b(t) ≥ |x − x̃(t)|.
+    pub b: Profile,
+}
+
+impl Bounds {
+    /// b_GCA.
+    pub fn gca(&self) -> &[f64] {
+        &self.rows[0]
+    }
+    /// b_{CÃ^k}, k = 1..l.
+    pub fn catk(&self) -> &[Vec<f64>] {
+        &self.rows[1..=self.l]
+    }
+    /// b_{CÃ^kÂ}, k = 1..l.
+    pub fn catk_ahat(&self) -> &[Vec<f64>] {
+        &self.rows[self.l + 1..=2 * self.l]
+    }
+    /// b_{CÂ^{l+1}} (the differentiator's).
+    pub fn lip(&self) -> &[f64] {
+        &self.rows[2 * self.l + 1]
+    }
+    /// b_I = the samples of b(t).
+    pub fn r(&self) -> &[f64] {
+        &self.rows[2 * self.l + 2]
+    }
+}
+
+/// The [`Bounds`] for `|r(0)| ≤ r0` on the grid (h, ng): `|M|·κ e^{−ηt} r0` or the envelope.
+pub(super) fn bounds(
+    sys: &MultiPlant,
+    ahat: &DMatrix<f64>,
+    proj: &Projections,
+    spec: &ControllerSpec,
+    kappa: f64,
+    eta: f64,
+    r0: f64,
+    (h, ng): (f64, usize),
+) -> Result<Bounds> {
+    let (n, l) = (sys.n(), sys.observability_index);
+    let at = &sys.a_tilde;
+    let c = &sys.c;
+    // The bounds b_M(t) ≥ |M r(s)| for s ≥ t: M = GCA, CÃ^k, CÃ^kÂ, CÂ^{l+1}.
+    let mut mats = vec![proj.gca.clone()];
+    let mut pw = DMatrix::<f64>::identity(n, n);
+    for _ in 1..=l {
+        pw = &pw * at;
+        mats.push(c * &pw);
+    }
+    let mut pw = DMatrix::<f64>::identity(n, n);
+    for _ in 1..=l {
+        pw = &pw * at;
+        mats.push(c * &pw * ahat);
+    }
+    mats.push(proj.pa.clone());
+    mats.push(DMatrix::identity(n, n));
+    let rows: Vec<Vec<f64>> = match spec.bound {
+        BoundKind::Lyapunov => mats
+            .iter()
+            .map(|m| {
+                let nm = norm2(m);
+                (0..=ng)
+                    .map(|i| nm * kappa * r0 * (-eta * i as f64 * h).exp())
+                    .collect()
+            })
+            .collect(),
+        BoundKind::Envelope => envelope(ahat, &mats, r0, h, ng),
+    };
+    crate::interrupt::poll_now()?;
+    let b = Profile::Table(Table::new(0.0, h, 1, rows[2 * l + 2].clone())?);
+    Ok(Bounds { rows, l, b })
+}

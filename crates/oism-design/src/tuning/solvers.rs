@@ -1,0 +1,274 @@
+//! The linear-algebra solvers of the gains (docs/method.md §3.1): the Lyapunov equation
+//! `A X + X A' + Q = 0` ([`lyap`]: Kronecker LU or squared Smith), the CARE
+//! `A'X + X A − X B R⁻¹ B' X + Q = 0` ([`care`]: matrix sign then Newton–Kleinman), which gives
+//! the Luenberger gain through its dual, and the spectral norms and conditioning the bounds use.
+//! nalgebra linear algebra only.
+use nalgebra::{DMatrix, DVector};
+use oism_core::{Error, Result};
+
+/// Largest n for which [`lyap`] uses the Kronecker form with a dense LU (n² unknowns); above it,
+/// the squared Smith iteration.
+pub const LYAP_KRONECKER_MAX: usize = 20;
+
+/// Solves `A X + X A' + Q = 0` (Q symmetric). For n ≤ [`LYAP_KRONECKER_MAX`]: the n²×n² Kronecker
+/// system by LU (any A with `λ_i + λ_j ≠ 0`); above: the squared Smith iteration on the Cayley
+/// transform (A must be Hurwitz). The result is symmetrised and its residual checked.
+pub fn lyap(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let n = a.nrows();
+    let x = if n <= LYAP_KRONECKER_MAX {
+        lyap_kron(a, q)?
+    } else {
+        lyap_smith(a, q)?
+    };
+    let x = (&x + x.transpose()) * 0.5;
+    let res = (a * &x + &x * a.transpose() + q).norm();
+    let scale = (a.norm() * x.norm() + q.norm()).max(f64::MIN_POSITIVE);
+    if res.is_nan() || res > 1e-8 * scale {
+        return Err(Error::design(format!(
+            "Lyapunov solve failed: relative residual {:.3e}",
+            res / scale
+        )));
+    }
+    Ok(x)
+}
+
+fn lyap_kron(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let n = a.nrows();
+    let mut k = DMatrix::zeros(n * n, n * n);
+    // vec(AX + XA'): row i + j n, X entries k + l n.
+    for j in 0..n {
+        for i in 0..n {
+            let row = i + j * n;
+            for kk in 0..n {
+                k[(row, kk + j * n)] += a[(i, kk)];
+                k[(row, i + kk * n)] += a[(j, kk)];
+            }
+        }
+    }
+    let rhs = DVector::from_iterator(n * n, q.iter().map(|v| -v));
+    let sol = k
+        .lu()
+        .solve(&rhs)
+        .ok_or_else(|| Error::design("Lyapunov equation is singular (λ_i + λ_j = 0)"))?;
+    Ok(DMatrix::from_column_slice(n, n, sol.as_slice()))
+}
+
+fn lyap_smith(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let n = a.nrows();
+    let p = (a.norm() / (n as f64).sqrt()).max(1e-12);
+    let id = DMatrix::<f64>::identity(n, n);
+    let s = (a - &id * p)
+        .try_inverse()
+        .ok_or_else(|| Error::design("Smith iteration: A − pI is singular"))?;
+    let mut u = &s * (a + &id * p);
+    let mut x = (&s * q * s.transpose()) * (2.0 * p);
+    for _ in 0..100 {
+        let inc = &u * &x * u.transpose();
+        let done = inc.norm() <= 1e-15 * x.norm();
+        x += inc;
+        if done {
+            return Ok(x);
+        }
+        u = &u * &u;
+        if !u.iter().all(|v| v.is_finite()) {
+            break;
+        }
+    }
+    Err(Error::design(
+        "Smith iteration did not converge (is A Hurwitz?)",
+    ))
+}
+
+/// Solves the CARE `A'X + X A − X B R⁻¹ B' X + Q = 0` for its stabilising solution: a first
+/// solution from the matrix sign function of the Hamiltonian `[[A, −S], [−Q, −A']]`
+/// (`S = B R⁻¹ B'`; Newton iteration with determinant scaling, Byers 1987), then polished by
+/// Newton–Kleinman (each step a [`lyap`] solve). If the sign iteration fails, Newton–Kleinman
+/// starts from Bass's stabilising gain `K0 = B' W⁻¹`, `(A + αI) W + W (A + αI)' = 2 B B'`.
+/// Needs (A, B) stabilisable and (Q, A) detectable.
+pub fn care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<DMatrix<f64>> {
+    let n = a.nrows();
+    let rinv = r
+        .clone()
+        .try_inverse()
+        .ok_or_else(|| Error::design("CARE: R is singular"))?;
+    let s = b * &rinv * b.transpose();
+    let k0 = match care_sign(a, &s, q) {
+        Some(x) => &rinv * b.transpose() * x,
+        None => {
+            let alpha = a.norm() + 1.0;
+            let aa = -(a + DMatrix::<f64>::identity(n, n) * alpha);
+            let w = lyap(&aa, &((b * b.transpose()) * 2.0))?;
+            let winv = w.try_inverse().ok_or_else(|| {
+                Error::design("CARE: (A, B) is not controllable (Bass Gramian singular)")
+            })?;
+            b.transpose() * winv
+        }
+    };
+    let mut k = k0;
+    let mut x_prev: Option<DMatrix<f64>> = None;
+    for _ in 0..60 {
+        let acl = a - b * &k;
+        let rhs = q + k.transpose() * r * &k;
+        // (A − BK)'X + X(A − BK) + Q + K'RK = 0.
+        let x = lyap(&acl.transpose(), &rhs)?;
+        k = &rinv * b.transpose() * &x;
+        if let Some(xp) = &x_prev {
+            if (&x - xp).norm() <= 1e-12 * x.norm().max(1.0) {
+                return check_care(a, b, q, &rinv, x);
+            }
+        }
+        x_prev = Some(x);
+    }
+    match x_prev {
+        Some(x) => check_care(a, b, q, &rinv, x),
+        None => Err(Error::design("CARE: no iterate")),
+    }
+}
+
+/// The sign-function solution of the CARE, or None if the iteration does not converge.
+fn care_sign(a: &DMatrix<f64>, s: &DMatrix<f64>, q: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = a.nrows();
+    let mut z = DMatrix::zeros(2 * n, 2 * n);
+    z.view_mut((0, 0), (n, n)).copy_from(a);
+    z.view_mut((0, n), (n, n)).copy_from(&(-s));
+    z.view_mut((n, 0), (n, n)).copy_from(&(-q));
+    z.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+    let mut converged = false;
+    for _ in 0..100 {
+        let lu = z.clone().lu();
+        let det = lu.determinant();
+        let zi = lu.try_inverse()?;
+        let c = if det.is_finite() && det != 0.0 {
+            det.abs().powf(1.0 / (2.0 * n as f64))
+        } else {
+            1.0
+        };
+        let zn = (&z / c + &zi * c) * 0.5;
+        let change = (&zn - &z).norm();
+        let scale = zn.norm();
+        z = zn;
+        if !scale.is_finite() {
+            return None;
+        }
+        if change <= 1e-12 * scale {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        return None;
+    }
+    // [W12; W22 + I] X = −[W11 + I; W21].
+    let mut lhs = DMatrix::zeros(2 * n, n);
+    let mut rhs = DMatrix::zeros(2 * n, n);
+    lhs.view_mut((0, 0), (n, n))
+        .copy_from(&z.view((0, n), (n, n)));
+    lhs.view_mut((n, 0), (n, n))
+        .copy_from(&(z.view((n, n), (n, n)) + DMatrix::<f64>::identity(n, n)));
+    rhs.view_mut((0, 0), (n, n))
+        .copy_from(&(-(z.view((0, 0), (n, n)) + DMatrix::<f64>::identity(n, n))));
+    rhs.view_mut((n, 0), (n, n))
+        .copy_from(&(-z.view((n, 0), (n, n))));
+    let x = crate::linalg::svd(&lhs, true, true)?
+        .solve(&rhs, 1e-14)
+        .ok()?;
+    let x = (&x + x.transpose()) * 0.5;
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+fn check_care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    rinv: &DMatrix<f64>,
+    x: DMatrix<f64>,
+) -> Result<DMatrix<f64>> {
+    let s = b * rinv * b.transpose();
+    let res = (a.transpose() * &x + &x * a - &x * &s * &x + q).norm();
+    let scale =
+        (2.0 * a.norm() * x.norm() + x.norm().powi(2) * s.norm() + q.norm()).max(f64::MIN_POSITIVE);
+    if res.is_nan() || res > 1e-8 * scale {
+        return Err(Error::design(format!(
+            "CARE: relative residual {:.3e}",
+            res / scale
+        )));
+    }
+    let acl = a - &s * &x;
+    let worst = crate::linalg::complex_eigenvalues(&acl)
+        .map(|z| z.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max))
+        .unwrap_or(f64::NAN);
+    if worst.is_nan() || worst >= 0.0 {
+        return Err(Error::design(format!(
+            "CARE: solution is not stabilising (max Re λ = {worst:.3e})"
+        )));
+    }
+    Ok(x)
+}
+
+/// `√(‖M‖₁ ‖M‖_∞) ≥ ‖M‖₂` in O(rows·cols): the bound the envelope uses for large n̄.
+pub(super) fn norm2_upper(m: &DMatrix<f64>) -> f64 {
+    let n1 = (0..m.ncols())
+        .map(|c| m.column(c).abs().sum())
+        .fold(0.0, f64::max);
+    let ni = (0..m.nrows())
+        .map(|r| m.row(r).abs().sum())
+        .fold(0.0, f64::max);
+    (n1 * ni).sqrt()
+}
+
+/// σ_min/σ_max over the min(rows, cols) singular values (0 for a zero or empty matrix).
+pub(super) fn conditioning(m: &DMatrix<f64>) -> f64 {
+    let sv = crate::linalg::singular_values(m);
+    let (lo, hi) = sv.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+        (lo.min(*v), hi.max(*v))
+    });
+    if hi > 0.0 && hi.is_finite() {
+        lo / hi
+    } else {
+        0.0
+    }
+}
+
+pub(super) fn norm2(m: &DMatrix<f64>) -> f64 {
+    crate::linalg::singular_values(m)
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rand_mat(seed: u64, r: usize, c: usize) -> DMatrix<f64> {
+        let mut s = crate::simulate::SplitMix64::new(seed);
+        DMatrix::from_fn(r, c, |_, _| s.uniform() * 2.0 - 1.0)
+    }
+
+    #[test]
+    fn lyapunov_both_paths() {
+        for &n in &[4usize, 25] {
+            let a = rand_mat(n as u64, n, n) - DMatrix::identity(n, n) * (n as f64);
+            let q = DMatrix::identity(n, n);
+            let x = lyap(&a, &q).unwrap();
+            assert!((&a * &x + &x * a.transpose() + &q).norm() < 1e-9 * x.norm());
+            let x2 = lyap_smith(&a, &q).unwrap();
+            assert!((x2 - &x).norm() < 1e-8 * x.norm(), "n = {n}");
+        }
+    }
+
+    #[test]
+    fn care_stabilises_an_unstable_pair() {
+        let a = DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 1.0, 0.5]);
+        let b = DMatrix::from_row_slice(3, 1, &[0.0, 0.0, 1.0]);
+        let x = care(&a, &b, &DMatrix::identity(3, 3), &DMatrix::identity(1, 1)).unwrap();
+        let acl = &a - &b * b.transpose() * &x;
+        assert!(acl.complex_eigenvalues().iter().all(|z| z.re < 0.0));
+        assert!(x.symmetric_eigenvalues().min() > 0.0);
+    }
+}
