@@ -1,4 +1,4 @@
-//! The structure-exploiting finite-horizon LQ sweep of the stacked system (spec §4), for large n̄.
+//! The structure-exploiting finite-horizon LQ sweep of the stacked system (docs/method.md §4), for large n̄.
 //!
 //! The min-max LQ weights `Q = blkdiag(λ_a Q_a)`, `G = blkdiag(λ_a G_a)` and `A = blkdiag(A_a)` are
 //! block diagonal, and `S = B R⁻¹ B'` has rank m. In backward time `τ = T − t` the Riccati and
