@@ -22,14 +22,7 @@ use oism_design::tuning::{Bound, ControllerSpec};
 use oism_design::{examples, minmax_lq, CostWeights, MinMaxDesign};
 
 fn design() -> MinMaxDesign {
-    let sys = examples::paper_system();
-    minmax_lq(
-        &sys,
-        &examples::paper_x0(),
-        examples::PAPER_T,
-        &Default::default(),
-    )
-    .unwrap()
+    oism_design::testing::paper_design().unwrap()
 }
 
 fn linear(t: &Table) -> Table {
@@ -93,21 +86,7 @@ fn offgrid(des: &MinMaxDesign) {
 
 /// A reference schedule: the same Riccati problem on an 8× finer grid, cubic Hermite.
 fn reference(des: &MinMaxDesign) -> Table {
-    let sys = &des.system;
-    let fine = 8 * (des.schedule.rows() - 1);
-    let lam = &des.weights;
-    solve_lq(
-        &sys.a,
-        &sys.b,
-        &sys.weighted_q(lam),
-        &sys.r,
-        des.horizon,
-        &sys.weighted_g(lam),
-        grid_input(sys, des.horizon, fine).unwrap(),
-        Some(fine),
-    )
-    .unwrap()
-    .gain_table()
+    oism_design::testing::schedule_at(des, 8 * (des.schedule.rows() - 1)).unwrap()
 }
 
 /// Per-plant achieved costs of a full-state run with γ = 0 under `sched`.

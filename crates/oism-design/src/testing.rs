@@ -7,6 +7,34 @@ use crate::tuning::care;
 use nalgebra::{DMatrix, DVector};
 use oism_core::{Result, Table};
 
+/// The min-max design of the docs/method.md §6 example, with the default options.
+pub fn paper_design() -> Result<crate::MinMaxDesign> {
+    crate::minmax_lq(
+        &crate::examples::paper_system(),
+        &crate::examples::paper_x0(),
+        crate::examples::PAPER_T,
+        &Default::default(),
+    )
+}
+
+/// The gain table of the design's own Riccati problem at λ* solved on `steps` uniform steps
+/// (the reference an interpolated schedule is compared against).
+pub fn schedule_at(des: &crate::MinMaxDesign, steps: usize) -> Result<Table> {
+    let sys = &des.system;
+    let lam = &des.weights;
+    Ok(crate::riccati::solve_lq(
+        &sys.a,
+        &sys.b,
+        &sys.weighted_q(lam),
+        &sys.r,
+        des.horizon,
+        &sys.weighted_g(lam),
+        crate::minmax::grid_input(sys, des.horizon, steps)?,
+        Some(steps),
+    )?
+    .gain_table())
+}
+
 /// The example of docs/method.md §6 (see [`crate::examples::paper_system`]).
 pub fn paper_example() -> MultiPlant {
     crate::examples::paper_system()

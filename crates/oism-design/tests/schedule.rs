@@ -1,20 +1,12 @@
 //! The gain schedule's interpolation (docs/schedule.md): cubic Hermite with the Riccati and shift
 //! equations' right-hand sides as node slopes, against linear interpolation of the same nodes.
 use oism_core::{Controller, Profile, Table};
-use oism_design::minmax::grid_input;
-use oism_design::riccati::solve_lq;
 use oism_design::simulate::{simulate_with, Gamma, SimOptions};
 use oism_design::tuning::{Bound, ControllerSpec};
 use oism_design::{examples, minmax_lq, CostWeights, MinMaxDesign, SavedController};
 
 fn design() -> MinMaxDesign {
-    minmax_lq(
-        &examples::paper_system(),
-        &examples::paper_x0(),
-        examples::PAPER_T,
-        &Default::default(),
-    )
-    .unwrap()
+    oism_design::testing::paper_design().unwrap()
 }
 
 fn linear(t: &Table) -> Table {
@@ -25,20 +17,7 @@ fn linear(t: &Table) -> Table {
 
 /// The same Riccati problem at λ* on `k` steps (its nodes are exact to rounding).
 fn reference(des: &MinMaxDesign, k: usize) -> Table {
-    let sys = &des.system;
-    let lam = &des.weights;
-    solve_lq(
-        &sys.a,
-        &sys.b,
-        &sys.weighted_q(lam),
-        &sys.r,
-        des.horizon,
-        &sys.weighted_g(lam),
-        grid_input(sys, des.horizon, k).unwrap(),
-        Some(k),
-    )
-    .unwrap()
-    .gain_table()
+    oism_design::testing::schedule_at(des, k).unwrap()
 }
 
 /// Max over the grid's midpoints of |K(t) − K_ref(t)| / max|K| (and the same for k): measured

@@ -3,16 +3,10 @@
 use oism_core::{Controller, Profile, Switching};
 use oism_design::simulate::{simulate_with, Gamma, SimOptions, Summary};
 use oism_design::tuning::{Bound, ControllerSpec, DEFAULT_SWITCHING};
-use oism_design::{examples, minmax_lq, CostWeights, MinMaxDesign, SavedController};
+use oism_design::{CostWeights, MinMaxDesign, SavedController};
 
 fn design() -> MinMaxDesign {
-    minmax_lq(
-        &examples::paper_system(),
-        &examples::paper_x0(),
-        examples::PAPER_T,
-        &Default::default(),
-    )
-    .unwrap()
+    oism_design::testing::paper_design().unwrap()
 }
 
 fn run(des: &MinMaxDesign, law: Switching, dt: f64) -> Summary {
