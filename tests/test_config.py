@@ -220,6 +220,7 @@ BAD_VALUE = [
     ("design.R", 0.0, "design.R", "> 0"),
     ("controller.dt", 0.0, "controller.dt", "> 0"),
     ("controller.dt", 10.0, "controller.dt", "horizon"),
+    ("controller.dt", 5.0, "controller.dt", "horizon"),  # dt = T: the ControllerSpec rule, dt < T
     ("controller.mu", 0.5, "controller.mu", "A3"),  # |x_3(0)| ~ 1.118 > 0.5
     ("controller.q", 0.5, "controller.q", "A2"),  # sup|sin t| = 1 > 0.5
     ("gamma.kind", "sinus", "gamma.kind", "did you mean"),

@@ -782,8 +782,8 @@ def from_dict(data: Mapping[str, Any], path: Optional[Union[str, Path]] = None) 
     assert ctl is not None
     ck.known(ctl, _CONTROLLER_KEYS, "controller.")
     dt = ck.number(ctl.get("dt", 1e-4), "controller.dt", positive=True)
-    if dt > T:
-        raise ck.fail("controller.dt", f"must not exceed the horizon design.T = {T:g}, got {dt:g}")
+    if dt >= T:  # the rule of oism_design's ControllerSpec, checked here to name the key
+        raise ck.fail("controller.dt", f"must be < the horizon design.T = {T:g}, got {dt:g}")
     q = ck.number(ck.require(ctl, "q", "controller."), "controller.q", nonnegative=True)
     mu = ck.number(ck.require(ctl, "mu", "controller."), "controller.mu", positive=True)
     tau = ck.number(ctl["tau"], "controller.tau", positive=True) if "tau" in ctl else None

@@ -336,3 +336,22 @@ fn long_work_stops_when_its_check_says_so() {
     )
     .is_ok());
 }
+
+/// dt against the horizon has one rule, in the tuning (Python and configs defer to it): dt < T.
+#[test]
+fn dt_must_be_below_the_horizon_for_rust_callers_too() {
+    let des = oism_design::testing::paper_design().unwrap();
+    for dt in [des.horizon, 2.0 * des.horizon] {
+        let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, dt);
+        match spec.from_design(&des) {
+            Err(oism_core::Error::Value { name, message }) => {
+                assert_eq!(name, "dt");
+                assert!(message.contains("horizon"), "{message}");
+            }
+            other => panic!(
+                "dt = {dt}: expected a named dt error, got {:?}",
+                other.map(|_| ())
+            ),
+        }
+    }
+}

@@ -257,12 +257,11 @@ fn rename(e: Error, t: &Tuning) -> Error {
 }
 
 /// Reads the arguments of `oism.Controller(des, dt, q, mu, tau, gains, x_tilde0)` for a design
-/// of n̄ states, p̄ outputs and horizon T.
+/// of n̄ states and p̄ outputs (dt against the horizon is the spec's rule, checked by the tuning).
 #[allow(clippy::too_many_arguments)]
 pub fn tuning(
     n: usize,
     p: usize,
-    horizon: f64,
     dt: f64,
     q: &Bound<'_, PyAny>,
     mu: f64,
@@ -274,12 +273,6 @@ pub fn tuning(
         return Err(Error::value(
             "dt",
             format!("must be finite and > 0, got {dt}"),
-        ));
-    }
-    if dt >= horizon {
-        return Err(Error::value(
-            "dt",
-            format!("must be < the design's horizon T = {horizon}, got {dt}"),
         ));
     }
     let q = q_bound(q)?;
@@ -762,10 +755,10 @@ impl PyController {
             ))
         })?;
         let inner = &des.get().inner;
-        let (n, p, horizon) = (inner.system.n(), inner.system.p(), inner.horizon);
+        let (n, p) = (inner.system.n(), inner.system.p());
         let one = 1.0f64.into_pyobject(py)?.into_any();
         let q = q.filter(|q| !q.is_none()).unwrap_or(&one);
-        let t = guarded(|| tuning(n, p, horizon, dt, q, mu, tau, gains, x_tilde0)).py_err()?;
+        let t = guarded(|| tuning(n, p, dt, q, mu, tau, gains, x_tilde0)).py_err()?;
         let c = Self::build(py, des, t)?;
         // What the tuning found the estimate cannot be trusted for (tuning::Gains::warnings).
         let warnings: Vec<String> = c
@@ -1040,9 +1033,9 @@ pub fn save_design(
 ) -> PyResult<()> {
     let py = des.py();
     let inner = &des.get().inner;
-    let (n, p, horizon) = (inner.system.n(), inner.system.p(), inner.horizon);
+    let (n, p) = (inner.system.n(), inner.system.p());
     let qo = q.into_pyobject(py)?.into_any();
-    let t = guarded(|| tuning(n, p, horizon, dt, &qo, mu, None, None, None)).py_err()?;
+    let t = guarded(|| tuning(n, p, dt, &qo, mu, None, None, None)).py_err()?;
     let c = PyController::build(py, des, t)?;
     c.write(&path).map_err(to_py)
 }

@@ -321,6 +321,16 @@ pub(super) fn validate(spec: &ControllerSpec, horizon: f64) -> Result<InjectionK
             format!("{horizon} must be finite and > 0"),
         ));
     }
+    // The one dt-against-T rule (the bindings and configs defer to it): at least two samples.
+    if spec.dt >= horizon {
+        return Err(Error::value(
+            "dt",
+            format!(
+                "must be < the design's horizon T = {horizon}, got {}",
+                spec.dt
+            ),
+        ));
+    }
     if spec.filter_order > 8 || (spec.filter_order == 0 && injection == InjectionKind::UnitVector) {
         return Err(Error::value(
             "filter_order",
