@@ -14,8 +14,6 @@
 //! k(t) = R⁻¹B'p(t) at the nodes against the same problem at λ* on an 8× finer grid, without
 //! the refinement for d (`d_tol = ∞`, the former behaviour) and with it (the default).
 use oism_core::{Controller, Profile, Table};
-use oism_design::minmax::grid_input;
-use oism_design::riccati::solve_lq;
 use oism_design::simulate::{simulate_with, Gamma, SimOptions};
 use oism_design::testing::suite_case;
 use oism_design::tuning::{Bound, ControllerSpec};
@@ -37,19 +35,7 @@ fn offgrid(des: &MinMaxDesign) {
     let sys = &des.system;
     let tab = &des.schedule;
     let fine = tab.rows() - 1;
-    let lam = &des.weights;
-    let reference = solve_lq(
-        &sys.a,
-        &sys.b,
-        &sys.weighted_q(lam),
-        &sys.r,
-        des.horizon,
-        &sys.weighted_g(lam),
-        grid_input(sys, des.horizon, 2 * fine).unwrap(),
-        Some(2 * fine),
-    )
-    .unwrap();
-    let rtab = reference.gain_table();
+    let rtab = oism_design::testing::schedule_at(des, 2 * fine).unwrap();
     let (n, m) = (sys.n(), sys.m());
     let scale = |range: std::ops::Range<usize>| {
         (0..tab.rows())
@@ -176,22 +162,7 @@ fn d_study() {
             };
             let des = minmax_lq(&sys, &examples::paper_x0(), examples::PAPER_T, &opts).unwrap();
             let steps = des.schedule.rows() - 1;
-            let rf = {
-                let lam = &des.weights;
-                let k = 8 * steps;
-                solve_lq(
-                    &sys.a,
-                    &sys.b,
-                    &sys.weighted_q(lam),
-                    &sys.r,
-                    des.horizon,
-                    &sys.weighted_g(lam),
-                    grid_input(&sys, des.horizon, k).unwrap(),
-                    Some(k),
-                )
-                .unwrap()
-                .gain_table()
-            };
+            let rf = oism_design::testing::schedule_at(&des, 8 * steps).unwrap();
             let mn = sys.m() * sys.n();
             let (mut e, mut sc) = (0.0f64, 0.0f64);
             for i in 0..=steps {
