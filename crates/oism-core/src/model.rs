@@ -32,8 +32,8 @@ pub struct PlantBlocks {
 #[derive(Debug, Clone)]
 pub struct StackedPlant {
     blocks: Vec<PlantBlocks>,
-    x_off: Vec<usize>,
-    y_off: Vec<usize>,
+    pub(crate) x_off: Vec<usize>,
+    pub(crate) y_off: Vec<usize>,
     n: usize,
     p: usize,
     m: usize,
@@ -47,13 +47,13 @@ pub struct StackedPlant {
     h: DMatrix<f64>,
     h_pinv: DMatrix<f64>,
     /// Row-major copies for the loop's kernels: A_a, C_a per plant; B, G C, G C A, C B, G, Ã B.
-    a_rm: Vec<Vec<f64>>,
-    c_rm: Vec<Vec<f64>>,
+    pub(crate) a_rm: Vec<Vec<f64>>,
+    pub(crate) c_rm: Vec<Vec<f64>>,
     b_op: num::DenseOp,
-    gc_rm: Vec<f64>,
-    gca_rm: Vec<f64>,
+    pub(crate) gc_rm: Vec<f64>,
+    pub(crate) gca_rm: Vec<f64>,
     cb_op: num::DenseOp,
-    g_rm: Vec<f64>,
+    pub(crate) g_rm: Vec<f64>,
     atb_op: num::DenseOp,
 }
 

@@ -149,6 +149,20 @@ impl DenseOp {
     pub fn len(&self) -> usize {
         self.v.len()
     }
+    /// The matrix (of `rows` rows) row-major.
+    pub fn to_row_major(&self, rows: usize) -> alloc::vec::Vec<f64> {
+        if !self.by_columns || rows == 0 {
+            return self.v.clone();
+        }
+        let cols = self.v.len() / rows;
+        let mut out = alloc::vec::Vec::with_capacity(self.v.len());
+        for i in 0..rows {
+            for j in 0..cols {
+                out.push(self.v[j * rows + i]);
+            }
+        }
+        out
+    }
     /// True for a 0×0 matrix.
     pub fn is_empty(&self) -> bool {
         self.v.is_empty()

@@ -109,7 +109,7 @@ pub struct WindowGains {
     /// The window.
     pub spec: Window,
     /// N_j, n̄×p̄ row-major each, j = 0..S−1.
-    blocks: Vec<Vec<f64>>,
+    pub(crate) blocks: Vec<Vec<f64>>,
     /// ‖[N_0 … N_{S−1}]‖_F: the RMS error of r̂(K) per unit of white output noise.
     pub noise_gain: f64,
     /// σ_min/σ_max of Ψ.
@@ -324,20 +324,20 @@ pub struct FiniteTime {
     /// The a-priori bound b(t) ≥ |x − x̃|.
     bound: Profile,
     p: usize,
-    hold: num::DenseOp,
+    pub(crate) hold: num::DenseOp,
     /// Below [`DENSE_BELOW`] states: `e^{Ã dt}`, `Γ` and Φ as dense operators (n̄² each, fewer
     /// multiply-adds than q + 1 structured products there), built from the same kernel.
-    dense: Option<DenseUpdate>,
+    pub(crate) dense: Option<DenseUpdate>,
 }
 
 /// States below which the exact update runs as dense products.
 pub const DENSE_BELOW: usize = num::COLUMN_FORM_ROWS;
 
 #[derive(Debug, Clone)]
-struct DenseUpdate {
-    e: num::DenseOp,
-    gamma: num::DenseOp,
-    phi: num::DenseOp,
+pub(crate) struct DenseUpdate {
+    pub(crate) e: num::DenseOp,
+    pub(crate) gamma: num::DenseOp,
+    pub(crate) phi: num::DenseOp,
 }
 
 impl FiniteTime {
