@@ -313,6 +313,14 @@ class Controller:
     def save(self, path: _Path) -> None: ...
     @staticmethod
     def load(path: _Path) -> Controller: ...
+    def export(
+        self,
+        rust: Optional[_Path] = None,
+        c: Optional[_Path] = None,
+        *,
+        f32: bool = False,
+        max_bytes: Optional[int] = None,
+    ) -> dict[str, Any]: ...
     def __reduce__(self) -> tuple[Any, ...]: ...
 
 @final

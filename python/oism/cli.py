@@ -15,7 +15,7 @@ import argparse
 import sys
 from typing import Callable, Dict, List, Optional, Tuple
 
-from . import demo
+from . import demo, firmware
 from ._errors import ConfigError, OismError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -34,6 +34,12 @@ COMMANDS: Dict[str, Tuple[str, AddArguments, Run]] = {
         "run a TOML configuration (docs/config.md) end to end, with the same artefacts as the demo",
         demo.add_run_arguments,
         demo.run_config,
+    ),
+    "export": (
+        "a saved controller as firmware source: Rust statics (--rust FILE.rs) or C for the oism-ffi "
+        "C ABI (--c DIR), f32 or f64, with the design and the table sizes in bytes (docs/embedded.md)",
+        firmware.add_arguments,
+        firmware.run,
     ),
 }
 

@@ -14,6 +14,7 @@
 //! | [`simulate`](mod@simulate) | exact (matrix exponential, zero-order hold) plant simulator, γ signals | docs/method.md §5 |
 //! | [`sweep`] | seeded Monte-Carlo scenarios within the A2/A3 bounds | |
 //! | [`io`] | JSON save/load of a tuned controller | |
+//! | [`export`] | a controller as firmware source: Rust / C static tables, f32, a flash budget | docs/embedded.md |
 //! | [`interrupt`] | cancelling long work (Ctrl-C): a check polled by the long loops | |
 //!
 //! # Example
@@ -47,6 +48,7 @@
 //! # }
 //! ```
 pub mod examples;
+pub mod export;
 pub mod interrupt;
 pub mod io;
 pub mod linalg;

@@ -618,7 +618,8 @@ pub struct PyController {
     pub gains: Option<Value>,
     /// The observer's initial estimate x̃(0) (None = zero).
     pub x_tilde0: Option<Vec<f64>>,
-    design: Option<Py<PyMinMaxDesign>>,
+    /// The design it was made from (None after loading).
+    pub design: Option<Py<PyMinMaxDesign>>,
 }
 
 impl PyController {
@@ -992,6 +993,63 @@ impl PyController {
         guarded(|| Self::parse(&s))
             .map_err(|e| oism_design::io::in_file(e, &shown))
             .py_err()
+    }
+    /// Exports the controller as firmware source (docs/embedded.md): its tables as `static`
+    /// data for `oism_core::embedded` (Rust) or the oism-ffi C ABI (C), each file headed by
+    /// the design (λ*, V*, dt, T, q, μ) and the bytes of each table. Only the default
+    /// (finite-time) estimator is supported.
+    ///
+    /// Parameters
+    /// ----------
+    /// rust : str or os.PathLike, optional
+    ///     A Rust file to write (`static` arrays and `pub static CONTROLLER`, to `include!`).
+    /// c : str or os.PathLike, optional
+    ///     A folder to write `oism_controller.h`, `oism_controller.c` and `oism_plant.c` into
+    ///     (created if missing).
+    /// f32 : bool
+    ///     Tables in single precision (default double).
+    /// max_bytes : int, optional
+    ///     A flash budget for the tables: the time tables (schedule, d, tabulated gains) are
+    ///     resampled on coarser grids to fit, and the cost is measured on the design's x(0).
+    ///
+    /// Returns
+    /// -------
+    /// dict
+    ///     ``precision``, ``sizes`` (bytes per table), ``total_bytes``, ``state_len`` (scalars
+    ///     of caller storage), ``files`` written, ``report`` (the header text) and
+    ///     ``coarsening`` (None, or ``max_bytes``, ``full_bytes``, ``rows`` per table as
+    ///     (before, after) and ``accuracy``: worst costs and max |x − x̂| after t_c, full and
+    ///     coarse, ``max_du``).
+    ///
+    /// Raises
+    /// ------
+    /// InvalidValueError
+    ///     If the estimator is not the finite-time one (``.name == "observer.injection"``),
+    ///     the budget cannot hold the fixed tables (``"max_bytes"``) or a path cannot be
+    ///     written (``"path"``).
+    ///
+    /// Examples
+    /// --------
+    /// >>> ex = oism.examples.paper()
+    /// >>> ctrl = oism.Controller(oism.minmax_lq(ex.system, ex.x0, ex.T), dt=1e-3, q=1.0, mu=2.0)
+    /// >>> rep = ctrl.export(rust="controller.rs", c="controller_c")
+    /// >>> rep["precision"], rep["total_bytes"] == sum(rep["sizes"].values())
+    /// ('f64', True)
+    /// >>> small = ctrl.export(f32=True, max_bytes=rep["total_bytes"] // 4)
+    /// >>> small["total_bytes"] <= rep["total_bytes"] // 4, small["coarsening"]["accuracy"]["diverged"]
+    /// (True, False)
+    #[pyo3(signature = (rust = None, c = None, *, f32 = false, max_bytes = None))]
+    fn export<'py>(
+        &self,
+        py: Python<'py>,
+        rust: Option<&Bound<'py, PyAny>>,
+        c: Option<&Bound<'py, PyAny>>,
+        f32: bool,
+        max_bytes: Option<i64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let path =
+            |p: Option<&Bound<'py, PyAny>>| p.filter(|p| !p.is_none()).map(args::path).transpose();
+        crate::export::run(py, self, path(rust)?, path(c)?, f32, max_bytes)
     }
     /// Pickles through the JSON document (so it can be sent to other processes, e.g. Dask).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {

@@ -12,6 +12,7 @@ pub mod control;
 pub mod convert;
 pub mod design;
 pub mod errors;
+pub mod export;
 pub mod gamma;
 pub mod model;
 pub mod pyjson;
