@@ -398,7 +398,7 @@ fn header_lines(
         ctrl.m(),
         ctrl.p(),
         if notes.x0.is_some() {
-            "recorded (OISM_X0 in C)"
+            "recorded (X0 in Rust, OISM_X0 in C)"
         } else {
             "not recorded"
         }
