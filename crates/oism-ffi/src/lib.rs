@@ -346,7 +346,8 @@ unsafe fn tables<'a, T: Real>(
     windows: &'a Windows<T>,
 ) -> Result<Tables<'a, T>, OismStatus> {
     let (pl, ob) = (&c.plant, &c.observer);
-    // SAFETY (each `view`/`table`/`profile` below): the caller guarantees the arrays of `c`.
+    // SAFETY: each `view`/`table`/`profile` below reads arrays of `c`, which the caller
+    // guarantees.
     unsafe {
         Ok(Tables {
             n: c.n,
@@ -415,12 +416,14 @@ fn scalars_needed<T: Real>(t: &Tables<'_, T>) -> usize {
 fn status(e: StepError) -> OismStatus {
     match e {
         StepError::Length { name: "state", .. } => OismStatus::OismErrState,
-        StepError::Length { name, .. } if matches!(name, "y" | "y0" | "x_tilde0" | "u_out") => {
-            OismStatus::OismErrNull
-        }
-        StepError::NotFinite { name, .. } if matches!(name, "y" | "y0" | "x_tilde0") => {
-            OismStatus::OismErrNotFinite
-        }
+        StepError::Length {
+            name: "y" | "y0" | "x_tilde0" | "u_out",
+            ..
+        } => OismStatus::OismErrNull,
+        StepError::NotFinite {
+            name: "y" | "y0" | "x_tilde0",
+            ..
+        } => OismStatus::OismErrNotFinite,
         StepError::Divergence { .. } => OismStatus::OismErrDivergence,
         _ => OismStatus::OismErrTables,
     }

@@ -14,6 +14,9 @@ use super::TableSize;
 use oism_core::observer::Injection;
 use oism_core::{Controller, Error, Profile, Result, Table};
 
+/// `(table, rows before, rows after)`.
+pub type RowChange = (String, usize, usize);
+
 /// The interpolant of a table and its time derivative at t (width numbers each).
 fn eval_with_slope(t: &Table, at: f64, value: &mut [f64], slope: &mut [f64]) {
     t.eval_into(at, value);
@@ -136,7 +139,7 @@ pub(crate) fn to_budget(
     full: &[TableSize],
     budget: usize,
     prec: Precision,
-) -> Result<(Controller, Vec<(String, usize, usize)>)> {
+) -> Result<(Controller, Vec<RowChange>)> {
     let full_time: usize = full.iter().filter(|s| s.coarsenable).map(|s| s.bytes).sum();
     let full_total: usize = full.iter().map(|s| s.bytes).sum();
     let fixed = full_total - full_time;

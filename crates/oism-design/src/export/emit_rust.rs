@@ -149,37 +149,38 @@ impl Tables64 {
     pub(crate) fn sizes(&self, prec: Precision) -> Vec<TableSize> {
         let s = prec.bytes();
         let mut out = vec![];
-        let mut num = |name: String, len: usize, coarsenable: bool| {
-            out.push(TableSize {
-                name,
-                len,
-                bytes: len * s,
-                coarsenable,
-            })
-        };
-        let tab = |name: &str, t: &Table64, num: &mut dyn FnMut(String, usize, bool)| {
-            num(format!("{name}.values"), t.values.len(), t.rows > 1);
-            num(format!("{name}.slopes"), t.slopes.len(), t.rows > 1);
-        };
-        tab("schedule", &self.schedule, &mut num);
-        tab("d", &self.d, &mut num);
-        for (name, p) in self.profiles() {
-            if let Profile64::Table(t) = p {
-                tab(&name, t, &mut num);
+        {
+            let mut num = |name: String, len: usize, coarsenable: bool| {
+                out.push(TableSize {
+                    name,
+                    len,
+                    bytes: len * s,
+                    coarsenable,
+                })
+            };
+            let tab = |name: &str, t: &Table64, num: &mut dyn FnMut(String, usize, bool)| {
+                num(format!("{name}.values"), t.values.len(), t.rows > 1);
+                num(format!("{name}.slopes"), t.slopes.len(), t.rows > 1);
+            };
+            tab("schedule", &self.schedule, &mut num);
+            tab("d", &self.d, &mut num);
+            for (name, p) in self.profiles() {
+                if let Profile64::Table(t) = p {
+                    tab(&name, t, &mut num);
+                }
             }
+            for (name, v) in &self.plant {
+                num(format!("plant.{name}"), v.len(), false);
+            }
+            for (name, v) in self.observer_pre.iter().chain(&self.observer_dense) {
+                num(format!("observer.{name}"), v.len(), false);
+            }
+            num(
+                "observer.window_blocks".into(),
+                self.window_blocks.len(),
+                false,
+            );
         }
-        for (name, v) in &self.plant {
-            num(format!("plant.{name}"), v.len(), false);
-        }
-        for (name, v) in self.observer_pre.iter().chain(&self.observer_dense) {
-            num(format!("observer.{name}"), v.len(), false);
-        }
-        num(
-            "observer.window_blocks".into(),
-            self.window_blocks.len(),
-            false,
-        );
-        drop(num);
         let window_bytes = {
             // 3 usize + 2 scalars, padded to the larger alignment.
             let raw = 3 * USIZE_BYTES + 2 * s;
