@@ -813,3 +813,46 @@ impl<T: Real> Tables<'_, T> {
         Ok(())
     }
 }
+
+/// [`Tables::step`] for f32, compiled into this crate (a C wrapper links it as is; the CI's
+/// allocator check reads its code in the rlib).
+pub fn step_f32(
+    tables: &Tables<'_, f32>,
+    st: &mut State<'_, f32>,
+    k: usize,
+    y: &[f32],
+    u_out: &mut [f32],
+) -> Result<(), StepError> {
+    tables.step(st, k, y, u_out)
+}
+
+/// [`Tables::step`] for f64, compiled into this crate (see [`step_f32`]).
+pub fn step_f64(
+    tables: &Tables<'_, f64>,
+    st: &mut State<'_, f64>,
+    k: usize,
+    y: &[f64],
+    u_out: &mut [f64],
+) -> Result<(), StepError> {
+    tables.step(st, k, y, u_out)
+}
+
+/// [`State::new`] for f32, compiled into this crate (see [`step_f32`]).
+pub fn state_f32<'s>(
+    tables: &Tables<'_, f32>,
+    buf: &'s mut [f32],
+    y0: &[f32],
+    x_tilde0: Option<&[f32]>,
+) -> Result<State<'s, f32>, StepError> {
+    State::new(tables, buf, y0, x_tilde0)
+}
+
+/// [`State::new`] for f64, compiled into this crate (see [`step_f32`]).
+pub fn state_f64<'s>(
+    tables: &Tables<'_, f64>,
+    buf: &'s mut [f64],
+    y0: &[f64],
+    x_tilde0: Option<&[f64]>,
+) -> Result<State<'s, f64>, StepError> {
+    State::new(tables, buf, y0, x_tilde0)
+}
