@@ -17,10 +17,12 @@ use nalgebra::DMatrix;
 use oism_core::{Controller, Error, Result, State};
 use serde::{Deserialize, Serialize};
 
+mod embedded;
 mod gamma;
 mod plant;
 mod summary;
 
+pub use embedded::{simulate_embedded, EmbeddedRun};
 pub use gamma::{Amplitude, Gamma, GammaFn, Sine, SplitMix64};
 pub use plant::{discretise, Discrete, PlantSim};
 use summary::checks;
