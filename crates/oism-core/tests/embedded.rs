@@ -219,14 +219,14 @@ fn validate_names_the_field() {
         t.validate(),
         Err(StepError::Invalid { name: "dt", .. })
     ));
-    let mut nan = owned.phi.clone();
+    let mut nan = owned.phi_delta.clone();
     nan[4] = f64::NAN;
     let mut t = good;
-    t.observer.phi = &nan;
+    t.observer.phi_delta = &nan;
     assert!(matches!(
         t.validate(),
         Err(StepError::NotFinite {
-            name: "observer.phi",
+            name: "observer.phi_delta",
             index: 4,
             ..
         })
@@ -384,9 +384,9 @@ fn hand_written_tables_run() {
             l_gain: &[0.0, 0.0],
             hold: &[0.0, 0.0],
             taylor: 3,
-            e_dt: &[],
+            e_delta: &[],
             gamma: &[],
-            phi: &[],
+            phi_delta: &[],
             windows: &[],
             window_blocks: &[],
             bound: embedded::ProfileView::Constant(1.0),

@@ -29,8 +29,8 @@
 //!    checked against the running one, the output residual checked; `x̂ = x̃ + clip(r̂, b(t)) +
 //!    B s` (x̂ = x̃ + B s after a fall-back);
 //! 3. `u0 = −(K(t) x̂ + k(t))`, `u1 = −β(t) unit(s)` (or the boundary layer), `u = u0 + u1`;
-//! 4. `σ += dt·(−G C (A x̂ + d) − u0)`; `x̃ ← e^{Ã dt} x̃ + Γ w`, `w = B(u0 + G C A x̂) + d +
-//!    Ã B s + L e_y`; `r̂ ← Φ r̂`.
+//! 4. `σ += dt·(−G C (A x̂ + d) − u0)`; `z̃ += (e^{Ã dt} − I) z̃ + Γ w`, `w = B(u0 + G C A x̂)
+//!    + d + Ã B s + L e_y`; `r̂ += (Φ − I) r̂` (increments, so that f32 keeps the O(dt) motion).
 //!
 //! x̂ is checked after 2, u after 3 and σ after 4 (NaN/Inf or a norm above the limit:
 //! [`StepError::Divergence`]).
@@ -666,27 +666,33 @@ impl<T: Real> Tables<'_, T> {
         let ob = &self.observer;
         b.w.copy_from_slice(b.f);
         apply_acc(T::ONE, ob.l_gain, b.ey, b.w);
-        if ob.e_dt.is_empty() {
+        if ob.e_delta.is_empty() {
             self.zoh_advance(b.x_tilde, b.w, b.v, b.zacc, b.prod, b.ms);
         } else {
+            // z̃ += (e^{Ã dt} − I) z̃ + Γ w.
             b.v.iter_mut().for_each(|v| *v = T::ZERO);
-            apply_acc(T::ONE, ob.e_dt, b.x_tilde, b.v);
+            apply_acc(T::ONE, ob.e_delta, b.x_tilde, b.v);
             apply_acc(T::ONE, ob.gamma, b.w, b.v);
-            b.x_tilde.copy_from_slice(b.v);
+            for (x, v) in b.x_tilde.iter_mut().zip(b.v.iter()) {
+                *x += *v;
+            }
         }
         if c.window.is_none() {
             return;
         }
-        if ob.e_dt.is_empty() {
+        if ob.e_delta.is_empty() {
             // Φ r̂ = the update with w = −L C r̂.
             self.c_into(b.rhat, b.c_rhat);
             b.w.iter_mut().for_each(|v| *v = T::ZERO);
             apply_acc(-T::ONE, ob.l_gain, b.c_rhat, b.w);
             self.zoh_advance(b.rhat, b.w, b.v, b.zacc, b.prod, b.ms);
         } else {
+            // r̂ += (Φ − I) r̂.
             b.v.iter_mut().for_each(|v| *v = T::ZERO);
-            apply_acc(T::ONE, ob.phi, b.rhat, b.v);
-            b.rhat.copy_from_slice(b.v);
+            apply_acc(T::ONE, ob.phi_delta, b.rhat, b.v);
+            for (r, v) in b.rhat.iter_mut().zip(b.v.iter()) {
+                *r += *v;
+            }
         }
     }
 

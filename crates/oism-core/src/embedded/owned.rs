@@ -151,12 +151,12 @@ pub struct OwnedTables<T> {
     pub hold: Vec<T>,
     /// [`ObserverTables::taylor`].
     pub taylor: usize,
-    /// [`ObserverTables::e_dt`].
-    pub e_dt: Vec<T>,
+    /// [`ObserverTables::e_delta`].
+    pub e_delta: Vec<T>,
     /// [`ObserverTables::gamma`].
     pub gamma: Vec<T>,
-    /// [`ObserverTables::phi`].
-    pub phi: Vec<T>,
+    /// [`ObserverTables::phi_delta`].
+    pub phi_delta: Vec<T>,
     /// [`ObserverTables::windows`].
     pub windows: Vec<WindowTable<T>>,
     /// [`ObserverTables::window_blocks`].
@@ -204,9 +204,9 @@ impl<T: Real> OwnedTables<T> {
                 l_gain: &self.l_gain,
                 hold: &self.hold,
                 taylor: self.taylor,
-                e_dt: &self.e_dt,
+                e_delta: &self.e_delta,
                 gamma: &self.gamma,
-                phi: &self.phi,
+                phi_delta: &self.phi_delta,
                 windows: &self.windows,
                 window_blocks: &self.window_blocks,
                 bound: self.bound.view(),
@@ -237,9 +237,9 @@ impl<T: Real> OwnedTables<T> {
             + self.atb.len()
             + self.l_gain.len()
             + self.hold.len()
-            + self.e_dt.len()
+            + self.e_delta.len()
             + self.gamma.len()
-            + self.phi.len()
+            + self.phi_delta.len()
             + self.window_blocks.len()
             + profile_len(&self.bound)
             + 2 * self.windows.len();
@@ -299,7 +299,7 @@ impl Controller {
                 error_bound: f(w.spec.error_bound),
             })
             .collect();
-        let (e_dt, gamma, phi) = match &ft.dense {
+        let (e_delta, gamma, phi_delta) = match &ft.dense {
             Some(d) => (
                 cast(&d.e.to_row_major(n)),
                 cast(&d.gamma.to_row_major(n)),
@@ -338,9 +338,9 @@ impl Controller {
             l_gain: rm(&cfg.observer.l_gain),
             hold: cast(&ft.hold.to_row_major(n)),
             taylor: ft.taylor_order(),
-            e_dt,
+            e_delta,
             gamma,
-            phi,
+            phi_delta,
             windows,
             window_blocks,
             bound: OwnedProfile::from_profile(ft.bound()),

@@ -102,14 +102,17 @@ pub struct ObserverTables<'a, T> {
     /// `J`, n̄×m: the effect on z̃ of s moving linearly within a sample.
     pub hold: &'a [T],
     /// Taylor order q of the exact update `z̃ += dt ψ(Ã dt)(Ã z̃ + w)` (used when the dense
-    /// matrices are empty).
+    /// matrices are empty; checked 1..=30 then).
     pub taylor: usize,
-    /// `e^{Ã dt}`, n̄×n̄ — or empty (then the update runs by Horner on the plant's blocks).
-    pub e_dt: &'a [T],
-    /// `Γ = ∫_0^dt e^{Ã s} ds` (s), n̄×n̄ — empty exactly when `e_dt` is.
+    /// `e^{Ã dt} − I`, n̄×n̄ (the increment: `z̃ += (e^{Ã dt} − I) z̃ + Γ w`, whose O(dt) entries
+    /// keep their relative precision in f32) — or empty: then the update runs by Horner on the
+    /// plant's blocks.
+    pub e_delta: &'a [T],
+    /// `Γ = ∫_0^dt e^{Ã s} ds` (s), n̄×n̄ — empty exactly when `e_delta` is.
     pub gamma: &'a [T],
-    /// `Φ = e^{Ã dt} − Γ L C`, n̄×n̄ — empty exactly when `e_dt` is.
-    pub phi: &'a [T],
+    /// `Φ − I`, `Φ = e^{Ã dt} − Γ L C` (`r̂ += (Φ − I) r̂`), n̄×n̄ — empty exactly when
+    /// `e_delta` is.
+    pub phi_delta: &'a [T],
     /// The windows, lengthening strictly (at most 64).
     pub windows: &'a [WindowTable<T>],
     /// Every window's `N_j` (n̄×p̄ each), window by window, j = 0..S−1:
@@ -433,11 +436,11 @@ impl<T: Real> Tables<'_, T> {
         let ob = &self.observer;
         matrix("observer.l_gain", ob.l_gain, n, p)?;
         matrix("observer.hold", ob.hold, n, m)?;
-        if ob.e_dt.is_empty() {
-            if !(ob.gamma.is_empty() && ob.phi.is_empty()) {
+        if ob.e_delta.is_empty() {
+            if !(ob.gamma.is_empty() && ob.phi_delta.is_empty()) {
                 return Err(StepError::Invalid {
-                    name: "observer.e_dt",
-                    reason: "e_dt, gamma and phi are all given or all empty",
+                    name: "observer.e_delta",
+                    reason: "e_delta, gamma and phi_delta are all given or all empty",
                 });
             }
             if ob.taylor == 0 || ob.taylor > MAX_TAYLOR_ORDER {
@@ -447,9 +450,9 @@ impl<T: Real> Tables<'_, T> {
                 });
             }
         } else {
-            matrix("observer.e_dt", ob.e_dt, n, n)?;
+            matrix("observer.e_delta", ob.e_delta, n, n)?;
             matrix("observer.gamma", ob.gamma, n, n)?;
-            matrix("observer.phi", ob.phi, n, n)?;
+            matrix("observer.phi_delta", ob.phi_delta, n, n)?;
         }
         if ob.windows.len() > MAX_WINDOWS {
             return Err(StepError::Invalid {

@@ -31,8 +31,10 @@
 //! loop's discretisation to rounding. The update `z̃ += dt ψ(Ã dt)(Ã z̃ + w)`, `ψ(X) = Σ_j
 //! X^j/(j+1)!`, runs by Horner with the structured `Ã` products of [`StackedPlant`], truncated
 //! where the next term is below 2⁻⁶⁰ of the first (`O(q·(Σ n_a² + m n̄))` a sample); below
-//! [`DENSE_BELOW`] states the same kernel's `e^{Ã dt}`, Γ and Φ are applied as dense n̄×n̄
-//! products, which are fewer multiply-adds there.
+//! [`DENSE_BELOW`] states the same kernel's `e^{Ã dt} − I`, Γ and `Φ − I` are applied as dense
+//! n̄×n̄ products (`x̃ += (e^{Ã dt} − I) x̃ + Γ w`, `r̂ += (Φ − I) r̂`), which are fewer
+//! multiply-adds there; the increments are formed as `dt ψ(Ã dt)(…)`, never as a difference
+//! from I, so that their O(dt) entries keep their relative precision (in f32 too).
 use crate::error::{Error, Result};
 use crate::gains::Profile;
 use crate::model::StackedPlant;
@@ -325,7 +327,7 @@ pub struct FiniteTime {
     bound: Profile,
     p: usize,
     pub(crate) hold: num::DenseOp,
-    /// Below [`DENSE_BELOW`] states: `e^{Ã dt}`, `Γ` and Φ as dense operators (n̄² each, fewer
+    /// Below [`DENSE_BELOW`] states: `e^{Ã dt} − I`, `Γ` and `Φ − I` as dense operators (n̄² each, fewer
     /// multiply-adds than q + 1 structured products there), built from the same kernel.
     pub(crate) dense: Option<DenseUpdate>,
 }
@@ -409,17 +411,36 @@ impl FiniteTime {
                     x.iter_mut().for_each(|v| *v = 0.0);
                     w.iter_mut().for_each(|v| *v = 0.0);
                     x[i] = 1.0;
-                    zoh_advance(plant, model.taylor, dt, &mut x, &w, &mut sc);
-                    e.column_mut(i).copy_from_slice(&x);
+                    // The increment e^{Ã dt} − I = dt ψ(Ã dt) Ã itself (not e^{Ã dt} less
+                    // I): O(dt) entries with their full relative precision, so that the update
+                    // `x̃ += (e^{Ã dt} − I) x̃ + Γ w` loses nothing in f32 either.
+                    zoh_psi(plant, model.taylor, dt, &x, &w, &mut sc);
+                    for (r, a) in sc.acc.iter().enumerate() {
+                        e[(r, i)] = dt * a;
+                    }
                     x.iter_mut().for_each(|v| *v = 0.0);
                     w[i] = 1.0;
                     zoh_advance(plant, model.taylor, dt, &mut x, &w, &mut sc);
                     g.column_mut(i).copy_from_slice(&x);
                 }
+                // Φ − I likewise, column by column with w = −L C e_i.
+                let lc = l_gain * plant.c_dense();
+                let mut phi = DMatrix::zeros(n, n);
+                for i in 0..n {
+                    x.iter_mut().for_each(|v| *v = 0.0);
+                    x[i] = 1.0;
+                    for (r, wr) in w.iter_mut().enumerate() {
+                        *wr = -lc[(r, i)];
+                    }
+                    zoh_psi(plant, model.taylor, dt, &x, &w, &mut sc);
+                    for (r, a) in sc.acc.iter().enumerate() {
+                        phi[(r, i)] = dt * a;
+                    }
+                }
                 DenseUpdate {
                     e: num::DenseOp::new(&e),
                     gamma: num::DenseOp::new(&g),
-                    phi: num::DenseOp::new(&model.phi),
+                    phi: num::DenseOp::new(&phi),
                 }
             }),
         })
@@ -692,10 +713,13 @@ impl FiniteTime {
         let zoh = &mut fs.zoh;
         match &self.dense {
             Some(d) => {
+                // x̃ += (e^{Ã dt} − I) x̃ + Γ w.
                 zoh.v.iter_mut().for_each(|v| *v = 0.0);
                 d.e.apply_acc(1.0, x_tilde, &mut zoh.v);
                 d.gamma.apply_acc(1.0, &fs.w, &mut zoh.v);
-                x_tilde.copy_from_slice(&zoh.v);
+                for (x, v) in x_tilde.iter_mut().zip(&zoh.v) {
+                    *x += v;
+                }
             }
             None => zoh_advance(plant, self.taylor, dt, x_tilde, &fs.w, zoh),
         }
@@ -704,9 +728,12 @@ impl FiniteTime {
         }
         match &self.dense {
             Some(d) => {
+                // r̂ += (Φ − I) r̂.
                 zoh.v.iter_mut().for_each(|v| *v = 0.0);
                 d.phi.apply_acc(1.0, &fs.rhat, &mut zoh.v);
-                fs.rhat.copy_from_slice(&zoh.v);
+                for (r, v) in fs.rhat.iter_mut().zip(&zoh.v) {
+                    *r += v;
+                }
             }
             // Φ r̂ = the update with w = −L C r̂.
             None => {
@@ -750,6 +777,15 @@ pub(crate) fn zoh_advance(
     w: &[f64],
     s: &mut ZohScratch,
 ) {
+    zoh_psi(plant, q, dt, x, w, s);
+    for (xi, a) in x.iter_mut().zip(&s.acc) {
+        *xi += dt * a;
+    }
+}
+
+/// `s.acc = ψ(Ã dt)(Ã x + w)` by Horner (the increment of [`zoh_advance`] is `dt · s.acc`).
+#[inline]
+fn zoh_psi(plant: &StackedPlant, q: usize, dt: f64, x: &[f64], w: &[f64], s: &mut ZohScratch) {
     plant.a_tilde_into(x, &mut s.v, &mut s.m);
     for (v, wi) in s.v.iter_mut().zip(w) {
         *v += wi;
@@ -761,8 +797,5 @@ pub(crate) fn zoh_advance(
         for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
             *a = v + c * pr;
         }
-    }
-    for (xi, a) in x.iter_mut().zip(&s.acc) {
-        *xi += dt * a;
     }
 }

@@ -25,6 +25,8 @@ pub struct EmbeddedRun {
     /// The worst plant's cost `½∫(x'Qx + u0'Ru0) + ½x(T)'Gx(T)` (as [`super::Summary::worst_cost`]),
     /// when weights are given and the run did not diverge.
     pub worst_cost: Option<f64>,
+    /// The time at which the finite-time observer fell back to its prior (s), if it did.
+    pub fallback_time: Option<f64>,
     /// The divergence that stopped the run: the step's, or the plant's state (`"x"`) non-finite
     /// or above the divergence limit.
     pub diverged: Option<StepError>,
@@ -164,6 +166,7 @@ pub fn simulate_embedded<T: Real>(
         }
         sim.advance(&ug, &d);
     }
+    run.fallback_time = st.fallback_sample().map(|k| k as f64 * dt);
     if costs.is_some() && run.diverged.is_none() {
         run.worst_cost = Some(running.iter().copied().fold(f64::NEG_INFINITY, f64::max));
     }
