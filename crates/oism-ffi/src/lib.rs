@@ -189,20 +189,20 @@ pub struct OismObserverT<T> {
     pub hold: *const T,
     /// n̄·m.
     pub hold_len: usize,
-    /// Taylor order of the exact prior update (when `e_dt` is empty).
+    /// Taylor order of the exact prior update (when `e_delta` is empty).
     pub taylor: usize,
-    /// e^{Ã dt}, n̄×n̄ (or NULL, 0).
-    pub e_dt: *const T,
+    /// e^{Ã dt} − I, n̄×n̄ (or NULL, 0: the update runs by Horner on the plant's blocks).
+    pub e_delta: *const T,
     /// n̄² or 0.
-    pub e_dt_len: usize,
-    /// Γ, n̄×n̄ (or NULL, 0).
+    pub e_delta_len: usize,
+    /// Γ = ∫_0^dt e^{Ã s} ds, n̄×n̄ (or NULL, 0).
     pub gamma: *const T,
     /// n̄² or 0.
     pub gamma_len: usize,
-    /// Φ, n̄×n̄ (or NULL, 0).
-    pub phi: *const T,
+    /// Φ − I, Φ = e^{Ã dt} − Γ L C, n̄×n̄ (or NULL, 0).
+    pub phi_delta: *const T,
     /// n̄² or 0.
-    pub phi_len: usize,
+    pub phi_delta_len: usize,
     /// The windows (at most [`OISM_MAX_WINDOWS`]).
     pub windows: *const OismWindowT<T>,
     /// Number of windows.
@@ -383,9 +383,9 @@ unsafe fn tables<'a, T: Real>(
                 l_gain: view(ob.l_gain, ob.l_gain_len)?,
                 hold: view(ob.hold, ob.hold_len)?,
                 taylor: ob.taylor,
-                e_dt: view(ob.e_dt, ob.e_dt_len)?,
+                e_delta: view(ob.e_delta, ob.e_delta_len)?,
                 gamma: view(ob.gamma, ob.gamma_len)?,
-                phi: view(ob.phi, ob.phi_len)?,
+                phi_delta: view(ob.phi_delta, ob.phi_delta_len)?,
                 windows: &windows.w[..windows.len],
                 window_blocks: view(ob.window_blocks, ob.window_blocks_len)?,
                 bound: profile(&ob.bound)?.ok_or(OismStatus::OismErrTables)?,

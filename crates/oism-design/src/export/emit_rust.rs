@@ -55,7 +55,7 @@ pub(crate) struct Tables64 {
     /// `ObserverTables::l_gain`, `hold`.
     pub observer_pre: Vec<(&'static str, Vec<f64>)>,
     pub taylor: usize,
-    /// `e_dt`, `gamma`, `phi`.
+    /// `e_delta`, `gamma`, `phi_delta`.
     pub observer_dense: Vec<(&'static str, Vec<f64>)>,
     pub windows: Vec<Window64>,
     pub window_blocks: Vec<f64>,
@@ -124,9 +124,9 @@ impl Tables64 {
             observer_pre: vec![("l_gain", w(ob.l_gain)), ("hold", w(ob.hold))],
             taylor: ob.taylor,
             observer_dense: vec![
-                ("e_dt", w(ob.e_dt)),
+                ("e_delta", w(ob.e_delta)),
                 ("gamma", w(ob.gamma)),
-                ("phi", w(ob.phi)),
+                ("phi_delta", w(ob.phi_delta)),
             ],
             windows: ob
                 .windows
