@@ -293,19 +293,19 @@ typedef struct OismObserverT_f64 {
    */
   size_t hold_len;
   /*
-   Taylor order of the exact prior update (when `e_dt` is empty).
+   Taylor order of the exact prior update (when `e_delta` is empty).
    */
   size_t taylor;
   /*
-   e^{Ã dt}, n̄×n̄ (or NULL, 0).
+   e^{Ã dt} − I, n̄×n̄ (or NULL, 0: the update runs by Horner on the plant's blocks).
    */
-  const double *e_dt;
+  const double *e_delta;
   /*
    n̄² or 0.
    */
-  size_t e_dt_len;
+  size_t e_delta_len;
   /*
-   Γ, n̄×n̄ (or NULL, 0).
+   Γ = ∫_0^dt e^{Ã s} ds, n̄×n̄ (or NULL, 0).
    */
   const double *gamma;
   /*
@@ -313,13 +313,13 @@ typedef struct OismObserverT_f64 {
    */
   size_t gamma_len;
   /*
-   Φ, n̄×n̄ (or NULL, 0).
+   Φ − I, Φ = e^{Ã dt} − Γ L C, n̄×n̄ (or NULL, 0).
    */
-  const double *phi;
+  const double *phi_delta;
   /*
    n̄² or 0.
    */
-  size_t phi_len;
+  size_t phi_delta_len;
   /*
    The windows (at most [`OISM_MAX_WINDOWS`]).
    */
@@ -612,19 +612,19 @@ typedef struct OismObserverT_f32 {
    */
   size_t hold_len;
   /*
-   Taylor order of the exact prior update (when `e_dt` is empty).
+   Taylor order of the exact prior update (when `e_delta` is empty).
    */
   size_t taylor;
   /*
-   e^{Ã dt}, n̄×n̄ (or NULL, 0).
+   e^{Ã dt} − I, n̄×n̄ (or NULL, 0: the update runs by Horner on the plant's blocks).
    */
-  const float *e_dt;
+  const float *e_delta;
   /*
    n̄² or 0.
    */
-  size_t e_dt_len;
+  size_t e_delta_len;
   /*
-   Γ, n̄×n̄ (or NULL, 0).
+   Γ = ∫_0^dt e^{Ã s} ds, n̄×n̄ (or NULL, 0).
    */
   const float *gamma;
   /*
@@ -632,13 +632,13 @@ typedef struct OismObserverT_f32 {
    */
   size_t gamma_len;
   /*
-   Φ, n̄×n̄ (or NULL, 0).
+   Φ − I, Φ = e^{Ã dt} − Γ L C, n̄×n̄ (or NULL, 0).
    */
-  const float *phi;
+  const float *phi_delta;
   /*
    n̄² or 0.
    */
-  size_t phi_len;
+  size_t phi_delta_len;
   /*
    The windows (at most [`OISM_MAX_WINDOWS`]).
    */
