@@ -220,3 +220,20 @@ def test_bad_inputs_are_named(paper: oism.Controller, tmp_path: Path) -> None:
         assert r.returncode == 2, (args, r.returncode, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 or "usage:" in r.stderr, (args, r.stderr)
         assert "Traceback" not in r.stderr
+
+
+def test_docs_figures_are_the_exporters(paper: oism.Controller) -> None:
+    """The memory table and the budget example of docs/embedded.md are what the exporter gives."""
+    doc = (ROOT / "docs" / "embedded.md").read_text(encoding="utf-8")
+    f64, f32 = paper.export(), paper.export(f32=True)
+    rows = {m.group(1): (int(m.group(2)), int(m.group(3)))
+            for m in re.finditer(r"^([\w.]+)\s+(\d+)\s+(\d+)\s", doc, re.M)}
+    assert rows["total"] == (f64["total_bytes"], f32["total_bytes"])
+    for name in ("schedule.values", "schedule.slopes", "beta.values", "observer.window_blocks"):
+        assert rows[name] == (f64["sizes"][name], f32["sizes"][name]), name
+    small = paper.export(f32=True, max_bytes=128 * 1024)["coarsening"]
+    before, after = small["rows"]["schedule"]
+    assert f"the schedule goes from {before} to {after} rows" in doc
+    a = small["accuracy"]
+    assert f"by {a['coarse_worst_cost'] / a['full_worst_cost'] - 1:.1e} relative" in doc
+    assert re.search(r"\(%d\s+for the example" % f64["state_len"], doc)
