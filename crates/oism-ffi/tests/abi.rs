@@ -212,10 +212,8 @@ fn c_abi_steps_as_the_rust_loop() {
     }
     let mut dd = vec![0.0; t.n];
     // SAFETY: dd has room for n̄.
-    assert_eq!(
-        unsafe { oism_known_input(&c, 0.3, dd.as_mut_ptr()) },
-        OismStatus::OismOk
-    );
+    let r = unsafe { oism_known_input(&c, 0.3, dd.as_mut_ptr()) };
+    assert_eq!(r, OismStatus::OismOk);
     assert_eq!(dd, d);
 }
 
@@ -226,14 +224,14 @@ fn every_status_is_reachable_and_named() {
     let t = owned.tables();
     let w = windows(&t);
     let c = c_tables(&t, &w);
-    // SAFETY (every unsafe block below): the pointers are into live vectors of the stated
-    // lengths, or NULL where the test says so.
+    // SAFETY: `c` points into live vectors of the stated lengths.
     let len = unsafe { oism_state_len(&c) };
     let y = vec![0.1; t.p];
     let mut u = vec![0.0; t.m];
     let mut storage = vec![0.0f64; len];
     let sp = storage.as_mut_ptr();
-    // SAFETY: see above.
+    // SAFETY: the pointers are into live vectors of the stated lengths, or NULL where the test
+    // says so.
     unsafe {
         assert_eq!(oism_state_len(null()), 0);
         assert_eq!(
