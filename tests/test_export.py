@@ -47,6 +47,19 @@ def two_plants() -> oism.Controller:
     raise AssertionError("no well-posed random 2-plant system in 50 seeds")
 
 
+@pytest.fixture(scope="module")
+def varying_d() -> oism.Controller:
+    """The paper's plants with a time-varying known input (d(t) tabulated in the controller)."""
+    ex = oism.examples.paper()
+
+    def d_of(a: int):
+        return lambda t: np.array([0.0, 0.05 * np.cos(t + a), 0.2 + 0.1 * np.sin(2.0 * t + a)])
+
+    plants = [oism.Plant(p.A, p.B, p.C, Q=p.Q, G=p.G, d=d_of(a)) for a, p in enumerate(ex.system.plants)]
+    des = oism.minmax_lq(oism.MultiPlant(plants, ex.system.R), ex.x0, 2.0)
+    return oism.Controller(des, dt=1e-3, q=1.0, mu=2.0)
+
+
 def _build_and_run(cdir: Path, tmp: Path, T: float) -> np.ndarray:
     exe = tmp / "run"
     r = subprocess.run(["make", "-s", "-C", str(ROOT / "examples" / "c"), f"CONTROLLER_DIR={cdir}", f"OUT={exe}"],
@@ -57,6 +70,11 @@ def _build_and_run(cdir: Path, tmp: Path, T: float) -> np.ndarray:
     return np.loadtxt(r.stdout.splitlines(), ndmin=2)
 
 
+def _c_header(ctrl: oism.Controller, tmp: Path) -> str:
+    ctrl.export(c=tmp / "probe")
+    return (tmp / "probe" / "oism_controller.h").read_text()
+
+
 def _compare(ctrl: oism.Controller, out: np.ndarray, T: float) -> float:
     tr = oism.simulate(ctrl, ctrl.x0, gamma=oism.Constant(0.0), T=T)
     assert out.shape == (tr.t.size, 1 + ctrl.m)
@@ -65,12 +83,14 @@ def _compare(ctrl: oism.Controller, out: np.ndarray, T: float) -> float:
     return float((np.abs(out[:, 1:] - tr.u) / scale).max())
 
 
-@pytest.mark.parametrize("which", ["paper", "two_plants"])
+@pytest.mark.parametrize("which", ["paper", "two_plants", "varying_d"])
 def test_c_run_is_oism_simulate(which: str, request: pytest.FixtureRequest, tmp_path: Path) -> None:
     """`examples/c/run T` (the exported tables through the C ABI, the plants sampled exactly in C)
     prints the u of `oism.simulate(..., gamma=0)` to 1e-9 relative."""
     ctrl = request.getfixturevalue(which)
     ctrl.save(tmp_path / "ctrl.json")
+    if which == "varying_d":
+        assert ctrl.to_json().count('"d"') and "OISM_PLANT_D_CONSTANT 0" in _c_header(ctrl, tmp_path)
     r = _cli("export", "ctrl.json", "--c", "out_c", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "total" in r.stdout and "wrote" in r.stdout
