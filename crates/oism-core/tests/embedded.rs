@@ -201,7 +201,7 @@ fn validate_names_the_field() {
     let good = owned.tables();
     assert_eq!(good.validate(), Ok(()));
     assert_eq!(good.state_len(), embedded::state_len(9, 1, 6, 3));
-    assert_eq!(good.state_len(), 9 * 13 + 10 + 18);
+    assert_eq!(good.state_len(), 9 * (12 + 2 * 3) + 10 + 3 * 6);
     let short = &owned.gca[..owned.gca.len() - 1];
     let mut t = good;
     t.plant.gca = short;

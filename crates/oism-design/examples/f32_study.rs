@@ -5,10 +5,12 @@
 //! For P1 (the paper's example, T = 5, γ = sin t) and the first `cases` systems of the
 //! output-feedback suite (`testing::suite_case(i, T)`, default 4 cases, T = 1, γ random within
 //! q), at dt = 1e-4 and 1e-5: the default controller of the min-max design, run in closed loop
-//! on the exact plant simulator by `simulate_embedded` in f64 and in f32. Printed as a markdown
-//! table (BENCHMARKS.md, "f32 against f64"): |x − x̂| after t_c, worst cost / V*,
-//! max|s|/(β dt), and the step's throughput (samples/s), timed on a replay of the run's own
-//! outputs (the step alone, not the plant simulator), both scalars in the same run.
+//! on the exact plant simulator by `simulate_embedded` in f64, in f32, and in f32 with the
+//! controller's windows designed for output noise 1e-6 (`ControllerSpec::noise`). Printed as a
+//! markdown table (BENCHMARKS.md, "f32 against f64"): |x − x̂| after t_c, worst cost / V*,
+//! max|s|/(β dt), when the observer fell back to its prior, and the step's throughput
+//! (samples/s), timed on a replay of the run's own outputs (the step alone, not the plant
+//! simulator), every loop in the same run.
 use oism_core::embedded::{self, Real, Tables};
 use oism_core::Controller;
 use oism_design::simulate::{simulate_embedded, EmbeddedRun, Gamma};
@@ -16,6 +18,11 @@ use oism_design::testing::{self, suite_case};
 use oism_design::tuning::{Bound, ControllerSpec};
 use oism_design::{CostWeights, MinMaxDesign};
 use std::time::Instant;
+
+/// The output noise (σ per sample) the f32 controller's finite-time windows are designed for in
+/// the third row: above f32's rounding of the outputs, so that the windows' run-time checks
+/// (residual, consistency) allow for it.
+const F32_NOISE: f64 = 1e-6;
 
 struct Case {
     name: String,
@@ -29,7 +36,9 @@ struct Case {
 
 /// The closed-loop run in `T` and the step's samples/s on a replay of its outputs (best of 3).
 fn measure<T: Real>(ctrl: &Controller, c: &Case) -> (EmbeddedRun, f64) {
-    let owned = ctrl.embedded::<T>().expect("the default controller exports");
+    let owned = ctrl
+        .embedded::<T>()
+        .expect("the default controller exports");
     let tab: Tables<'_, T> = owned.tables();
     let costs = CostWeights::from_system(&c.des.system, Some(&c.des));
     let run = simulate_embedded(
@@ -54,7 +63,10 @@ fn measure<T: Real>(ctrl: &Controller, c: &Case) -> (EmbeddedRun, f64) {
         let t0 = Instant::now();
         for k in 0..samples {
             // A divergence (none in these runs) would end the replay; the timing counts it.
-            if tab.step(&mut st, k, &ys[k * p..(k + 1) * p], &mut u).is_err() {
+            if tab
+                .step(&mut st, k, &ys[k * p..(k + 1) * p], &mut u)
+                .is_err()
+            {
                 break;
             }
         }
@@ -92,43 +104,42 @@ fn main() {
         });
     }
     println!(
-        "| system | n̄ | m | l | dt | T | \\|x − x̂\\| after t_c f64 | f32 | worst/V* f64 | f32 | max\\|s\\|/(β dt) f64 | f32 | samples/s f64 | f32 |"
+        "| system | n̄ | m | l | dt | T | loop | \\|x − x̂\\| after t_c | worst/V* | max\\|s\\|/(β dt) | fell back at | samples/s |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let fb = |r: &EmbeddedRun| r.fallback_time.map_or(String::new(), |t| format!(" (fell back at {t:.3} s)"));
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for dt in [1e-4, 1e-5] {
         for c in &all {
-            let (ctrl, _) = ControllerSpec::new(Bound::Constant(c.q), c.mu, dt)
-                .from_design(&c.des)
-                .expect("the default controller builds");
-            let (r64, f64_rate) = measure::<f64>(&ctrl, c);
-            let noise: f64 = std::env::var("F32_NOISE").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0);
-            let mut spec32 = ControllerSpec::new(Bound::Constant(c.q), c.mu, dt);
-            spec32.noise = noise;
-            let (ctrl32, _) = spec32.from_design(&c.des).expect("builds");
-            let (r32, f32_rate) = measure::<f32>(&ctrl32, c);
-            let cost = |r: &EmbeddedRun| {
-                r.worst_cost
-                    .map_or("diverged".to_string(), |w| format!("{:.6}", w / c.des.value))
+            let build = |noise: f64| {
+                let mut spec = ControllerSpec::new(Bound::Constant(c.q), c.mu, dt);
+                spec.noise = noise;
+                spec.from_design(&c.des)
+                    .expect("the default controller builds")
+                    .0
             };
-            println!(
-                "| {} | {} | {} | {} | {dt:e} | {} | {:.2e}{} | {:.2e}{} | {} | {} | {:.3} | {:.3} | {:.3e} | {:.3e} |",
-                c.name,
-                ctrl.n(),
-                ctrl.m(),
-                ctrl.observability_index(),
-                c.horizon,
-                r64.converged_error,
-                fb(&r64),
-                r32.converged_error,
-                fb(&r32),
-                cost(&r64),
-                cost(&r32),
-                r64.max_abs_s / r64.max_beta_dt,
-                r32.max_abs_s / r32.max_beta_dt,
-                f64_rate,
-                f32_rate,
-            );
+            let ctrl = build(0.0);
+            let ctrl_n = build(F32_NOISE);
+            let runs = [
+                ("f64", measure::<f64>(&ctrl, c)),
+                ("f32", measure::<f32>(&ctrl, c)),
+                ("f32, noise 1e-6", measure::<f32>(&ctrl_n, c)),
+            ];
+            for (name, (r, rate)) in runs {
+                println!(
+                    "| {} | {} | {} | {} | {dt:e} | {} | {name} | {:.2e} | {} | {:.3} | {} | {:.3e} |",
+                    c.name,
+                    ctrl.n(),
+                    ctrl.m(),
+                    ctrl.observability_index(),
+                    c.horizon,
+                    r.converged_error,
+                    r.worst_cost
+                        .map_or("diverged".to_string(), |w| format!("{:.6}", w / c.des.value)),
+                    r.max_abs_s / r.max_beta_dt,
+                    r.fallback_time
+                        .map_or("—".to_string(), |t| format!("{t:.4} s")),
+                    rate,
+                );
+            }
         }
     }
 }

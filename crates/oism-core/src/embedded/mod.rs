@@ -7,7 +7,7 @@
 //!   [`Tables::validate`] checks it once.
 //! - [`State`]: σ, the observer's prior and estimate, the last outputs and the work space in
 //!   one caller-provided `&mut [T]` of [`Tables::state_len`] = [`state_len`]`(n̄, m, p̄, windows)`
-//!   = `n̄·(10 + windows) + 10·m + 3·p̄` scalars, plus a few counters.
+//!   = `n̄·(12 + 2·windows) + 10·m + 3·p̄` scalars, plus a few counters.
 //! - [`Tables::step`]: one sample — reads `y(k·dt)` (p̄), writes `u` (m) to hold over
 //!   `[k·dt, (k+1)·dt)`. Errors are a small `Copy` [`StepError`] (no strings, no allocation).
 //!
@@ -42,7 +42,7 @@ mod owned;
 
 use core::fmt;
 pub use real::Real;
-use real::{apply_acc, dot, mat_vec, mat_vec_acc, norm, unit_into};
+use real::{add1, add_into, apply_acc, dot, mat_vec, mat_vec_acc, norm, unit_into};
 pub use tables::{
     state_len, ObserverTables, PlantTables, ProfileView, SwitchingLaw, TableView, Tables,
     WindowTable, MAX_TAYLOR_ORDER, MAX_WINDOWS,
@@ -200,14 +200,18 @@ struct Counters<T> {
     beta: T,
 }
 
-/// The state buffer, split, in this order. Persistent: σ, s_prev, z̃, r̂, the windows' sums;
-/// the last step's outputs: s, u0, u1, u, x̂; then the work space of one step.
+/// The state buffer, split, in this order. Persistent: σ, s_prev, z̃, r̂, the windows' sums,
+/// their compensation terms; the last step's outputs: s, u0, u1, u, x̂; then the work space of one step.
 struct Split<'b, T> {
     sigma: &'b mut [T],
     s_prev: &'b mut [T],
     x_tilde: &'b mut [T],
     rhat: &'b mut [T],
     acc: &'b mut [T],
+    /// Compensation terms of z̃, r̂ and the windows' sums (zero in f64).
+    cx: &'b mut [T],
+    cr: &'b mut [T],
+    cacc: &'b mut [T],
     s: &'b mut [T],
     u0: &'b mut [T],
     u1: &'b mut [T],
@@ -231,7 +235,7 @@ struct Split<'b, T> {
 
 /// Where the outputs s, u0, u1, u, x̂ start in the buffer.
 const fn outputs_at(d: Dims) -> usize {
-    2 * d.m + 2 * d.n + d.n * d.windows
+    2 * d.m + 4 * d.n + 2 * d.n * d.windows
 }
 
 fn take<'b, T>(rest: &mut &'b mut [T], len: usize) -> &'b mut [T] {
@@ -249,6 +253,9 @@ fn split<T>(buf: &mut [T], d: Dims) -> Split<'_, T> {
         x_tilde: take(&mut r, n),
         rhat: take(&mut r, n),
         acc: take(&mut r, n * windows),
+        cx: take(&mut r, n),
+        cr: take(&mut r, n),
+        cacc: take(&mut r, n * windows),
         s: take(&mut r, m),
         u0: take(&mut r, m),
         u1: take(&mut r, m),
@@ -399,6 +406,30 @@ impl<'s, T: Real> State<'s, T> {
     }
 }
 
+/// `a += N e_y` into a window's running sum (compensated in f32: through `tmp`).
+#[inline]
+fn sum_block<T: Real>(block: &[T], ey: &[T], a: &mut [T], ca: &mut [T], tmp: &mut [T]) {
+    if T::COMPENSATED {
+        tmp.iter_mut().for_each(|v| *v = T::ZERO);
+        mat_vec_acc(T::ONE, block, ey, tmp);
+        add_into(a, ca, tmp);
+    } else {
+        mat_vec_acc(T::ONE, block, ey, a);
+    }
+}
+
+/// A window's estimate from its running sum and compensation.
+#[inline]
+fn finish<T: Real>(a: &[T], ca: &[T], out: &mut [T]) {
+    if T::COMPENSATED {
+        for ((o, x), c) in out.iter_mut().zip(a).zip(ca) {
+            *o = *x - *c;
+        }
+    } else {
+        out.copy_from_slice(a);
+    }
+}
+
 impl<T: Real> Tables<'_, T> {
     /// `out = A x` block by block.
     #[inline]
@@ -437,6 +468,7 @@ impl<T: Real> Tables<'_, T> {
     fn zoh_advance(
         &self,
         x: &mut [T],
+        cx: &mut [T],
         w: &[T],
         v: &mut [T],
         acc: &mut [T],
@@ -456,8 +488,8 @@ impl<T: Real> Tables<'_, T> {
                 *a = *vi + c * *pr;
             }
         }
-        for (xi, a) in x.iter_mut().zip(acc.iter()) {
-            *xi += dt * *a;
+        for ((xi, ci), a) in x.iter_mut().zip(cx.iter_mut()).zip(acc.iter()) {
+            add1(xi, ci, dt * *a);
         }
     }
 
@@ -563,10 +595,11 @@ impl<T: Real> Tables<'_, T> {
             let (kw, d) = (w.window, w.spacing);
             if k <= kw && k.is_multiple_of(d) {
                 let a = &mut b.acc[i * n..(i + 1) * n];
+                let ca = &mut b.cacc[i * n..(i + 1) * n];
                 let j = base + k / d;
-                mat_vec_acc(T::ONE, &ob.window_blocks[j * blk..(j + 1) * blk], ey, a);
+                sum_block(&ob.window_blocks[j * blk..(j + 1) * blk], ey, a, ca, b.prod);
                 if k == kw {
-                    b.new.copy_from_slice(a);
+                    finish(a, ca, b.new);
                     done = Some(i);
                 }
             }
@@ -577,17 +610,19 @@ impl<T: Real> Tables<'_, T> {
         };
         let i = nw - 1;
         let a = &mut b.acc[i * n..(i + 1) * n];
+        let ca = &mut b.cacc[i * n..(i + 1) * n];
         let block = |j: usize| &ob.window_blocks[(base + j) * blk..(base + j + 1) * blk];
         c.at_point = c.sub == 0;
         if c.at_point {
             if c.point == 0 && k > 0 {
                 // The end of a period: finish it, then start the next.
-                mat_vec_acc(T::ONE, block(w.points - 1), ey, a);
-                b.new.copy_from_slice(a);
+                sum_block(block(w.points - 1), ey, a, ca, b.prod);
+                finish(a, ca, b.new);
                 a.iter_mut().for_each(|v| *v = T::ZERO);
+                ca.iter_mut().for_each(|v| *v = T::ZERO);
                 done = Some(i);
             }
-            mat_vec_acc(T::ONE, block(c.point), ey, a);
+            sum_block(block(c.point), ey, a, ca, b.prod);
         }
         // The clock: one sample on, for a window of points − 1 intervals.
         c.sub += 1;
@@ -627,6 +662,7 @@ impl<T: Real> Tables<'_, T> {
                 };
                 if consistent {
                     b.rhat.copy_from_slice(b.new);
+                    b.cr.iter_mut().for_each(|v| *v = T::ZERO);
                     c.window = Some(i);
                 } else {
                     c.window = None;
@@ -667,15 +703,13 @@ impl<T: Real> Tables<'_, T> {
         b.w.copy_from_slice(b.f);
         apply_acc(T::ONE, ob.l_gain, b.ey, b.w);
         if ob.e_delta.is_empty() {
-            self.zoh_advance(b.x_tilde, b.w, b.v, b.zacc, b.prod, b.ms);
+            self.zoh_advance(b.x_tilde, b.cx, b.w, b.v, b.zacc, b.prod, b.ms);
         } else {
             // z̃ += (e^{Ã dt} − I) z̃ + Γ w.
             b.v.iter_mut().for_each(|v| *v = T::ZERO);
             apply_acc(T::ONE, ob.e_delta, b.x_tilde, b.v);
             apply_acc(T::ONE, ob.gamma, b.w, b.v);
-            for (x, v) in b.x_tilde.iter_mut().zip(b.v.iter()) {
-                *x += *v;
-            }
+            add_into(b.x_tilde, b.cx, b.v);
         }
         if c.window.is_none() {
             return;
@@ -685,14 +719,12 @@ impl<T: Real> Tables<'_, T> {
             self.c_into(b.rhat, b.c_rhat);
             b.w.iter_mut().for_each(|v| *v = T::ZERO);
             apply_acc(-T::ONE, ob.l_gain, b.c_rhat, b.w);
-            self.zoh_advance(b.rhat, b.w, b.v, b.zacc, b.prod, b.ms);
+            self.zoh_advance(b.rhat, b.cr, b.w, b.v, b.zacc, b.prod, b.ms);
         } else {
             // r̂ += (Φ − I) r̂.
             b.v.iter_mut().for_each(|v| *v = T::ZERO);
             apply_acc(T::ONE, ob.phi_delta, b.rhat, b.v);
-            for (r, v) in b.rhat.iter_mut().zip(b.v.iter()) {
-                *r += *v;
-            }
+            add_into(b.rhat, b.cr, b.v);
         }
     }
 
@@ -755,7 +787,13 @@ impl<T: Real> Tables<'_, T> {
             *d = *a - *bb;
         }
         b.s_prev.copy_from_slice(b.s);
-        apply_acc(T::ONE, self.observer.hold, b.ds, b.x_tilde);
+        if T::COMPENSATED {
+            b.v.iter_mut().for_each(|v| *v = T::ZERO);
+            apply_acc(T::ONE, self.observer.hold, b.ds, b.v);
+            add_into(b.x_tilde, b.cx, b.v);
+        } else {
+            apply_acc(T::ONE, self.observer.hold, b.ds, b.x_tilde);
+        }
         // 1. e_y = y_o − C z̃; x̂ = z̃ + clip(r̂, b(t)) + B s.
         self.c_into(b.x_tilde, b.ey);
         for (e, yo) in b.ey.iter_mut().zip(b.y_o.iter()) {

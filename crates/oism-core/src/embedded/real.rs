@@ -41,11 +41,16 @@ pub trait Real:
     fn is_finite(self) -> bool;
     /// NaN.
     fn is_nan(self) -> bool;
+    /// Whether the loop's running sums (the prior z̃, the estimate r̂, the windows' sums) carry
+    /// a compensation term (Kahan): true for f32, whose 24 bits would otherwise lose the O(dt)
+    /// increments of an O(1) state; false for f64 (the same arithmetic as `Controller`).
+    const COMPENSATED: bool;
 }
 
 macro_rules! real {
-    ($t:ty) => {
+    ($t:ty, $comp:expr) => {
         impl Real for $t {
+            const COMPENSATED: bool = $comp;
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
             #[inline]
@@ -79,8 +84,8 @@ macro_rules! real {
         }
     };
 }
-real!(f32);
-real!(f64);
+real!(f32, true);
+real!(f64, false);
 
 /// Products with fewer rows than this run by columns (as `crate::num::COLUMN_FORM_ROWS`).
 pub(crate) const COLUMN_FORM_ROWS: usize = 32;
@@ -190,5 +195,27 @@ pub(crate) fn unit_into<T: Real>(v: &[T], scale: T, out: &mut [T]) {
         }
     } else {
         out.iter_mut().for_each(|o| *o = T::ZERO);
+    }
+}
+
+/// `x += v` into a running sum with compensation `c` (Kahan: `x − c` is the sum to about twice
+/// the scalar's precision) when [`Real::COMPENSATED`]; a plain `x += v` otherwise.
+#[inline]
+pub(crate) fn add1<T: Real>(x: &mut T, c: &mut T, v: T) {
+    if T::COMPENSATED {
+        let y = v - *c;
+        let t = *x + y;
+        *c = (t - *x) - y;
+        *x = t;
+    } else {
+        *x += v;
+    }
+}
+
+/// [`add1`] entry by entry.
+#[inline]
+pub(crate) fn add_into<T: Real>(x: &mut [T], c: &mut [T], v: &[T]) {
+    for ((xi, ci), vi) in x.iter_mut().zip(c.iter_mut()).zip(v) {
+        add1(xi, ci, *vi);
     }
 }

@@ -163,9 +163,10 @@ pub const MAX_WINDOWS: usize = 64;
 pub const MAX_TAYLOR_ORDER: usize = 30;
 
 /// Scalars of caller storage for a loop of n̄ states, m inputs, p̄ outputs and `windows`
-/// finite-time windows: `n̄·(10 + windows) + 10·m + 3·p̄` (a `const fn`, to size a `static`).
+/// finite-time windows: `n̄·(12 + 2·windows) + 10·m + 3·p̄` (a `const fn`, to size a
+/// `static`; the running sums' compensation terms are `n̄·(2 + windows)` of it).
 pub const fn state_len(n: usize, m: usize, p: usize, windows: usize) -> usize {
-    n * (10 + windows) + 10 * m + 3 * p
+    n * (12 + 2 * windows) + 10 * m + 3 * p
 }
 
 /// Cubic Hermite basis at `w ∈ [0, 1]` on a step `h` (as [`crate::schedule::hermite_weights`]).
