@@ -10,7 +10,7 @@
 //! markdown table (BENCHMARKS.md, "f32 against f64"): |x − x̂| after t_c, worst cost / V*,
 //! max|s|/(β dt), when the observer fell back to its prior, and the step's throughput
 //! (samples/s), timed on a replay of the run's own outputs (the step alone, not the plant
-//! simulator), every loop in the same run.
+//! simulator), every loop in the same run, beside `Controller::step`'s on the same outputs.
 use oism_core::embedded::{self, Real, Tables};
 use oism_core::Controller;
 use oism_design::simulate::{simulate_embedded, EmbeddedRun, Gamma};
@@ -35,7 +35,7 @@ struct Case {
 }
 
 /// The closed-loop run in `T` and the step's samples/s on a replay of its outputs (best of 3).
-fn measure<T: Real>(ctrl: &Controller, c: &Case) -> (EmbeddedRun, f64) {
+fn measure<T: Real>(ctrl: &Controller, c: &Case) -> (EmbeddedRun, f64, f64) {
     let owned = ctrl
         .embedded::<T>()
         .expect("the default controller exports");
@@ -73,7 +73,25 @@ fn measure<T: Real>(ctrl: &Controller, c: &Case) -> (EmbeddedRun, f64) {
         std::hint::black_box(&u);
         best = best.min(t0.elapsed().as_secs_f64());
     }
-    (run, samples as f64 / best)
+    // `Controller::step` on the same outputs (in f64), timed alike.
+    let y64: Vec<f64> = ys.iter().map(|v| v.to_f64()).collect();
+    let mut uc = vec![0.0; ctrl.m()];
+    let mut best_c = f64::INFINITY;
+    for _ in 0..3 {
+        let mut st = oism_core::State::new(ctrl, &y64[..p], None).unwrap();
+        let t0 = Instant::now();
+        for k in 0..samples {
+            if ctrl
+                .step(&mut st, k, &y64[k * p..(k + 1) * p], &mut uc)
+                .is_err()
+            {
+                break;
+            }
+        }
+        std::hint::black_box(&uc);
+        best_c = best_c.min(t0.elapsed().as_secs_f64());
+    }
+    (run, samples as f64 / best, samples as f64 / best_c)
 }
 
 fn main() {
@@ -104,9 +122,9 @@ fn main() {
         });
     }
     println!(
-        "| system | n̄ | m | l | dt | T | loop | \\|x − x̂\\| after t_c | worst/V* | max\\|s\\|/(β dt) | fell back at | samples/s |"
+        "| system | n̄ | m | l | dt | T | loop | \\|x − x̂\\| after t_c | worst/V* | max\\|s\\|/(β dt) | fell back at | samples/s | Controller::step samples/s |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for dt in [1e-4, 1e-5] {
         for c in &all {
             let build = |noise: f64| {
@@ -123,9 +141,9 @@ fn main() {
                 ("f32", measure::<f32>(&ctrl, c)),
                 ("f32, noise 1e-6", measure::<f32>(&ctrl_n, c)),
             ];
-            for (name, (r, rate)) in runs {
+            for (name, (r, rate, rate_c)) in runs {
                 println!(
-                    "| {} | {} | {} | {} | {dt:e} | {} | {name} | {:.2e} | {} | {:.3} | {} | {:.3e} |",
+                    "| {} | {} | {} | {} | {dt:e} | {} | {name} | {:.2e} | {} | {:.3} | {} | {:.3e} | {:.3e} |",
                     c.name,
                     ctrl.n(),
                     ctrl.m(),
@@ -138,6 +156,7 @@ fn main() {
                     r.fallback_time
                         .map_or("—".to_string(), |t| format!("{t:.4} s")),
                     rate,
+                    rate_c,
                 );
             }
         }

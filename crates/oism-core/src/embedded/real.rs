@@ -166,11 +166,35 @@ pub(crate) fn apply_acc<T: Real>(alpha: T, m: &[T], x: &[T], out: &mut [T]) {
     if r >= COLUMN_FORM_ROWS {
         return mat_vec_acc(alpha, m, x, out);
     }
-    for (j, xj) in x.iter().enumerate() {
-        let a = alpha * *xj;
-        for (i, o) in out.iter_mut().enumerate() {
-            *o += m[i * c + j] * a;
+    // The column form adds `M_ij · (alpha x_j)` to out_i for j = 0, 1, … in turn: the same
+    // additions, row by row over the row-major storage, four rows at a time (four independent
+    // chains, so that the loop is not bound by the add latency).
+    let m = &m[..r * c];
+    let (o4, o1) = out.split_at_mut(r / 4 * 4);
+    let (m4, m1) = m.split_at(r / 4 * 4 * c);
+    for (o, rows) in o4.chunks_exact_mut(4).zip(m4.chunks_exact(4 * c)) {
+        let (r0, rest) = rows.split_at(c);
+        let (r1, rest) = rest.split_at(c);
+        let (r2, r3) = rest.split_at(c);
+        let (mut a0, mut a1, mut a2, mut a3) = (o[0], o[1], o[2], o[3]);
+        for j in 0..c {
+            let xj = alpha * x[j];
+            a0 += r0[j] * xj;
+            a1 += r1[j] * xj;
+            a2 += r2[j] * xj;
+            a3 += r3[j] * xj;
         }
+        o[0] = a0;
+        o[1] = a1;
+        o[2] = a2;
+        o[3] = a3;
+    }
+    for (o, row) in o1.iter_mut().zip(m1.chunks_exact(c)) {
+        let mut acc = *o;
+        for (mv, xj) in row.iter().zip(x) {
+            acc += *mv * (alpha * *xj);
+        }
+        *o = acc;
     }
 }
 
