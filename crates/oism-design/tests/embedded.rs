@@ -109,9 +109,9 @@ fn suite_embedded_f64_is_the_controller_over_the_whole_run() {
 }
 
 /// f32 on P1 (dt = 1e-4): the design's promise holds in single precision — |x − x̂| after t_c
-/// within the suite's CONVERGED_TOL of max|x| (measured 1.5e-3 absolute, f64 5e-10: output
-/// rounding amplified by the windows' gains), the worst cost within 0.1 % of f64's, the sliding
-/// within SLIDING_TOL (the figures are in BENCHMARKS.md, "f32 against f64").
+/// within the suite's CONVERGED_TOL of max|x| (measured 6.6e-6 absolute, f64 5e-10), the worst
+/// cost within 0.1 % of f64's, the sliding within SLIDING_TOL (the figures are in
+/// BENCHMARKS.md, "f32 against f64").
 #[test]
 fn p1_f32_costs_little() {
     let sys = testing::paper_example();
@@ -163,4 +163,42 @@ fn p1_f32_costs_little() {
         r32.max_state
     );
     assert!(r32.max_abs_s <= SLIDING_TOL * r32.max_beta_dt);
+}
+
+/// f32 on a suite system (l = 2) with the windows designed for output noise 1e-6 (above f32's
+/// rounding of y): no fall-back, the design's promise holds (measured |x − x̂| after t_c 4.4e-3,
+/// worst/V* 0.99999). With the f64 design the same system falls back within 2 ms (what
+/// BENCHMARKS.md, "f32 against f64", reports), which this test also pins.
+#[test]
+fn suite_f32_needs_windows_designed_for_its_rounding() {
+    let (case, des) = suite_case(1, 1.0);
+    let costs = CostWeights::from_system(&case.system, Some(&des));
+    let run = |noise: f64| {
+        let mut spec = ControllerSpec::new(Bound::Constant(case.q), case.mu, 1e-4);
+        spec.noise = noise;
+        let (ctrl, _) = spec.from_design(&des).unwrap();
+        simulate_embedded(
+            &ctrl,
+            &ctrl.embedded::<f32>().unwrap().tables(),
+            case.x0.as_slice(),
+            &case.gamma,
+            1.0,
+            Some(&costs),
+            false,
+            |_, _, _| {},
+        )
+        .unwrap()
+    };
+    let designed = run(1e-6);
+    assert!(designed.diverged.is_none() && designed.fallback_time.is_none());
+    assert!(
+        designed.converged_error <= CONVERGED_TOL * designed.max_state,
+        "{:.3e}",
+        designed.converged_error
+    );
+    let w = designed.worst_cost.unwrap() / des.value;
+    assert!((w - 1.0).abs() <= 0.02, "worst/V* {w}");
+    assert!(designed.max_abs_s <= SLIDING_TOL * designed.max_beta_dt);
+    let plain = run(0.0);
+    assert!(plain.fallback_time.is_some_and(|t| t < 0.01));
 }
