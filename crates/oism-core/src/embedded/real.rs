@@ -41,11 +41,16 @@ pub trait Real:
     fn is_finite(self) -> bool;
     /// NaN.
     fn is_nan(self) -> bool;
+    /// Whether the loop's running sums (the prior z̃, the estimate r̂, the windows' sums) carry
+    /// a compensation term (Kahan): true for f32, whose 24 bits would otherwise lose the O(dt)
+    /// increments of an O(1) state; false for f64 (the same arithmetic as `Controller`).
+    const COMPENSATED: bool;
 }
 
 macro_rules! real {
-    ($t:ty) => {
+    ($t:ty, $comp:expr) => {
         impl Real for $t {
+            const COMPENSATED: bool = $comp;
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
             #[inline]
@@ -79,8 +84,8 @@ macro_rules! real {
         }
     };
 }
-real!(f32);
-real!(f64);
+real!(f32, true);
+real!(f64, false);
 
 /// Products with fewer rows than this run by columns (as `crate::num::COLUMN_FORM_ROWS`).
 pub(crate) const COLUMN_FORM_ROWS: usize = 32;
@@ -161,11 +166,35 @@ pub(crate) fn apply_acc<T: Real>(alpha: T, m: &[T], x: &[T], out: &mut [T]) {
     if r >= COLUMN_FORM_ROWS {
         return mat_vec_acc(alpha, m, x, out);
     }
-    for (j, xj) in x.iter().enumerate() {
-        let a = alpha * *xj;
-        for (i, o) in out.iter_mut().enumerate() {
-            *o += m[i * c + j] * a;
+    // The column form adds `M_ij · (alpha x_j)` to out_i for j = 0, 1, … in turn: the same
+    // additions, row by row over the row-major storage, four rows at a time (four independent
+    // chains, so that the loop is not bound by the add latency).
+    let m = &m[..r * c];
+    let (o4, o1) = out.split_at_mut(r / 4 * 4);
+    let (m4, m1) = m.split_at(r / 4 * 4 * c);
+    for (o, rows) in o4.chunks_exact_mut(4).zip(m4.chunks_exact(4 * c)) {
+        let (r0, rest) = rows.split_at(c);
+        let (r1, rest) = rest.split_at(c);
+        let (r2, r3) = rest.split_at(c);
+        let (mut a0, mut a1, mut a2, mut a3) = (o[0], o[1], o[2], o[3]);
+        for j in 0..c {
+            let xj = alpha * x[j];
+            a0 += r0[j] * xj;
+            a1 += r1[j] * xj;
+            a2 += r2[j] * xj;
+            a3 += r3[j] * xj;
         }
+        o[0] = a0;
+        o[1] = a1;
+        o[2] = a2;
+        o[3] = a3;
+    }
+    for (o, row) in o1.iter_mut().zip(m1.chunks_exact(c)) {
+        let mut acc = *o;
+        for (mv, xj) in row.iter().zip(x) {
+            acc += *mv * (alpha * *xj);
+        }
+        *o = acc;
     }
 }
 
@@ -190,5 +219,27 @@ pub(crate) fn unit_into<T: Real>(v: &[T], scale: T, out: &mut [T]) {
         }
     } else {
         out.iter_mut().for_each(|o| *o = T::ZERO);
+    }
+}
+
+/// `x += v` into a running sum with compensation `c` (Kahan: `x − c` is the sum to about twice
+/// the scalar's precision) when [`Real::COMPENSATED`]; a plain `x += v` otherwise.
+#[inline]
+pub(crate) fn add1<T: Real>(x: &mut T, c: &mut T, v: T) {
+    if T::COMPENSATED {
+        let y = v - *c;
+        let t = *x + y;
+        *c = (t - *x) - y;
+        *x = t;
+    } else {
+        *x += v;
+    }
+}
+
+/// [`add1`] entry by entry.
+#[inline]
+pub(crate) fn add_into<T: Real>(x: &mut [T], c: &mut [T], v: &[T]) {
+    for ((xi, ci), vi) in x.iter_mut().zip(c.iter_mut()).zip(v) {
+        add1(xi, ci, *vi);
     }
 }
