@@ -20,8 +20,9 @@ from _systems import random_system
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRMWARE = ROOT / "examples" / "firmware" / "src" / "controller.rs"
-pytestmark = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
-                                reason="needs a C compiler and make")
+# Only the tests that build examples/c need the C toolchain (CI has it).
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
+                              reason="needs a C compiler and make")
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -83,6 +84,7 @@ def _compare(ctrl: oism.Controller, out: np.ndarray, T: float) -> float:
     return float((np.abs(out[:, 1:] - tr.u) / scale).max())
 
 
+@needs_cc
 @pytest.mark.parametrize("which", ["paper", "two_plants", "varying_d"])
 def test_c_run_is_oism_simulate(which: str, request: pytest.FixtureRequest, tmp_path: Path) -> None:
     """`examples/c/run T` (the exported tables through the C ABI, the plants sampled exactly in C)
@@ -100,6 +102,7 @@ def test_c_run_is_oism_simulate(which: str, request: pytest.FixtureRequest, tmp_
     assert rel <= 1e-9
 
 
+@needs_cc
 def test_c_f32_export_runs_close_to_f64(paper: oism.Controller, tmp_path: Path) -> None:
     rep = paper.export(c=tmp_path / "f32", f32=True)
     assert rep["precision"] == "f32"
@@ -186,6 +189,7 @@ def test_firmware_example_controller_is_current(paper: oism.Controller, tmp_path
         "`OISM_REGENERATE=1 python -m pytest tests/test_export.py -k firmware` to regenerate it")
 
 
+@needs_cc
 def test_budget_coarsens_and_reports_the_cost(paper: oism.Controller, tmp_path: Path) -> None:
     full = paper.export()
     budget = (full["total_bytes"] * 7) // 10
