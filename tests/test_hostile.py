@@ -288,6 +288,7 @@ BASELINES: dict[str, Baseline] = {
     "Controller.to_json": lambda w: (w["ctrl"].to_json, [], {}),
     "Controller.from_json": lambda w: (_oism.Controller.from_json, [w["json"]], {}),
     "Controller.save": lambda w: (w["ctrl"].save, ["ctrl.json"], {}),
+    "Controller.export": lambda w: (w["ctrl"].export, ["ctrl.rs", "ctrl_c"], dict(f32=False, max_bytes=None)),
     "Controller.load": lambda w: (_oism.Controller.load, [_saved(w)], {}),
     "Controller.__reduce__": lambda w: (w["ctrl"].__reduce__, [], {}),
     # trajectories

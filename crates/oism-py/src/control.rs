@@ -1044,8 +1044,8 @@ impl PyController {
         py: Python<'py>,
         rust: Option<&Bound<'py, PyAny>>,
         c: Option<&Bound<'py, PyAny>>,
-        f32: bool,
-        max_bytes: Option<i64>,
+        #[pyo3(from_py_with = crate::export::f32_flag)] f32: bool,
+        #[pyo3(from_py_with = crate::export::max_bytes)] max_bytes: Option<i64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let path =
             |p: Option<&Bound<'py, PyAny>>| p.filter(|p| !p.is_none()).map(args::path).transpose();

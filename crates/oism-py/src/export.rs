@@ -7,6 +7,16 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 
+/// `f32=`: a bool.
+pub fn f32_flag(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
+    crate::args::boolean(obj, "f32")
+}
+
+/// `max_bytes=`: an int or None.
+pub fn max_bytes(obj: &Bound<'_, PyAny>) -> PyResult<Option<i64>> {
+    crate::args::opt_int(obj, "max_bytes")
+}
+
 /// Exports `c` (see `PyController::export`) and returns the report as a dict.
 pub fn run<'py>(
     py: Python<'py>,
