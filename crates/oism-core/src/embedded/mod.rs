@@ -23,6 +23,16 @@
 //! (fused multiply-add) dot products `Controller` uses with `std` for products of 32 rows or
 //! more, which change the last bits there.
 //!
+//! **f32.** The increments of the exact update are stored as such (`e^{Ã dt} − I`, `Φ − I`) and
+//! the running sums of z̃, r̂ and the windows carry Kahan compensation terms, so that 24 bits
+//! keep the O(dt) motion of an O(1) state. What remains is the rounding of y and of `e_y`
+//! (~1e-7), which the windows' gains amplify: design an f32 controller's windows for output
+//! noise of at least 1e-6 (`ControllerSpec::noise` in oism-design), or their run-time checks
+//! trip on it and the observer falls back to the prior; with l = 4 (Ψ conditioned near 1e-10)
+//! f32 cannot resolve the state at all. Measured in BENCHMARKS.md, "f32 against f64". In f32
+//! `t = k·dt` is exact in k only up to k = 2²⁴ (the schedule, d and the profiles then see t
+//! rounded to a few samples; they are clamped beyond the horizon anyway).
+//!
 //! One step at sample k (`t = k·dt`; as docs/method.md §5):
 //! 1. `s = G y + σ`; `y_o = y − C B s`; `x̃ += J (s − s_prev)`;
 //! 2. `e_y = y_o − C x̃`; the windows' sums `Σ N_j e_y(k_j)`, a completed window's estimate
