@@ -402,3 +402,15 @@ fn hand_written_tables_run() {
     }
     assert_eq!(st.steps(), 100);
 }
+
+/// A number beyond the scalar's range is refused by the conversion, by name.
+#[test]
+fn an_f64_beyond_the_f32_range_is_refused() {
+    let mut c = config(3, 1, f64::INFINITY);
+    c.schedule.values[3] = 1e39;
+    let ctrl = Controller::new(c).unwrap();
+    assert!(ctrl.embedded::<f64>().is_ok());
+    let e = ctrl.embedded::<f32>().unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("schedule") && msg.contains("range"), "{msg}");
+}
