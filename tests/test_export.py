@@ -261,3 +261,35 @@ def test_docs_figures_are_the_exporters(paper: oism.Controller) -> None:
     a = small["accuracy"]
     assert f"by {a['coarse_worst_cost'] / a['full_worst_cost'] - 1:.1e} relative" in doc
     assert re.search(r"\(%d\s+for the example" % f64["state_len"], doc)
+
+
+def test_f32_export_measures_single_precision(paper: oism.Controller, tmp_path: Path) -> None:
+    """An f32 export runs the f32 and f64 loops from x(0): on the paper's example f32 keeps the
+    design (no warning); a f64 export does not measure."""
+    rep = paper.export(rust=tmp_path / "p.rs", f32=True)
+    chk = rep["precision_check"]
+    assert chk is not None and rep["warnings"] == []
+    assert chk["fallback_f32"] is None and not chk["diverged_f32"]
+    assert chk["error_f32"] < 1e-3 and abs(chk["worst_cost_f32"] / chk["worst_cost_f64"] - 1) < 1e-2
+    assert "f32 against f64" in rep["report"]
+    assert paper.export(rust=tmp_path / "q.rs")["precision_check"] is None
+
+
+def test_f32_export_that_falls_back_says_so(tmp_path: Path) -> None:
+    """A system whose windows are designed for f64 rounding only: in f32 the estimator falls back
+    to its prior. The export warns (OismWarning), reports it, and the CLI exits 1."""
+    system, x0 = random_system(0, ns=[2, 4], ps=[1, 2], m=1)
+    ctrl = oism.Controller(oism.minmax_lq(system, x0, 2.0), dt=1e-4, q=0.5,
+                           mu=float(np.abs(x0).max() * 2 + 1))
+    with pytest.warns(oism.OismWarning, match="falls back to its prior"):
+        rep = ctrl.export(rust=tmp_path / "s.rs", f32=True)
+    assert rep["precision_check"]["fallback_f32"] is not None
+    assert rep["precision_check"]["fallback_f64"] is None
+    assert any("WARNING" in line for line in rep["report"].splitlines())
+    ctrl.save(tmp_path / "ctrl.json")
+    r = _cli("export", "ctrl.json", "--rust", "s2.rs", "--f32", cwd=tmp_path)
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert "warning: in f32 the finite-time estimator falls back" in r.stderr
+    assert (tmp_path / "s2.rs").exists()
+    r = _cli("export", "ctrl.json", "--rust", "s3.rs", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr

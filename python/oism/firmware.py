@@ -4,7 +4,9 @@ The exporter is ``oism_design::export`` (through :meth:`oism.Controller.export`)
 the command line only. See docs/embedded.md.
 
 Exit codes: 0 written (the report is printed: the design, the bytes of each table, and with
-``--max-bytes`` what coarsening costs); 2 a usage error or a bad input — a file that cannot be
+``--max-bytes`` what coarsening costs); 1 written, but with ``--f32`` the single-precision loop
+fails on the design's x(0) (it diverges, its estimator falls back to the prior where f64's does
+not, or the worst cost moves by more than 1 %; the warning is printed on stderr); 2 a usage error or a bad input — a file that cannot be
 read or is not a controller, an estimator the firmware loop does not run, a budget that cannot
 hold the fixed tables, a path that cannot be written — one line on stderr.
 """
@@ -13,9 +15,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
-from ._errors import OismError
+from ._errors import OismError, OismWarning
 
 __all__ = ["add_arguments", "run"]
 
@@ -70,7 +73,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         ctrl = Controller.load(args.controller)
-        rep = ctrl.export(rust=args.rust, c=args.c_dir, f32=args.f32, max_bytes=args.max_bytes)
+        with warnings.catch_warnings():
+            # Printed below as one line each, not through the warnings machinery.
+            warnings.simplefilter("ignore", OismWarning)
+            rep = ctrl.export(rust=args.rust, c=args.c_dir, f32=args.f32, max_bytes=args.max_bytes)
     except OismError as e:
         msg = " ".join(str(e).split())
         print(f"oism export: {type(e).__name__}: {msg}", file=sys.stderr)
@@ -78,4 +84,7 @@ def run(args: argparse.Namespace) -> int:
     sys.stdout.write(rep["report"])
     for f in rep["files"]:
         print(f"wrote {f}")
-    return 0
+    for w in rep["warnings"]:
+        print(f"oism export: warning: {w}", file=sys.stderr)
+    # Written, but the f32 loop fails the design's promise: say so in the exit status.
+    return 1 if rep["warnings"] else 0

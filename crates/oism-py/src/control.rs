@@ -1019,7 +1019,17 @@ impl PyController {
     ///     of caller storage), ``files`` written, ``report`` (the header text) and
     ///     ``coarsening`` (None, or ``max_bytes``, ``full_bytes``, ``rows`` per table as
     ///     (before, after) and ``accuracy``: worst costs and max |x − x̂| after t_c, full and
-    ///     coarse, ``max_du``).
+    ///     coarse, ``max_du``), ``precision_check`` (f32 only, None otherwise: the f32 and f64
+    ///     embedded loops from x(0) with γ = 0 — ``error_f32``/``error_f64`` max |x − x̂|
+    ///     after t_c, ``worst_cost_f32``/``worst_cost_f64``, ``fallback_f32``/``fallback_f64``
+    ///     (the time the estimator fell back to its prior, or None), ``diverged_f32``) and
+    ///     ``warnings`` (what the export cannot promise, one sentence each).
+    ///
+    /// Warns
+    /// -----
+    /// OismWarning
+    ///     For each entry of ``warnings``: an f32 loop that diverges, falls back to the prior
+    ///     where f64 does not, or moves the worst cost by more than 1 %. The files are written.
     ///
     /// Raises
     /// ------

@@ -117,5 +117,29 @@ pub fn run<'py>(
             out.set_item("coarsening", d)?;
         }
     }
+    match &ex.precision_check {
+        None => out.set_item("precision_check", py.None())?,
+        Some(c) => {
+            let d = PyDict::new(py);
+            d.set_item("error_f32", c.error_f32)?;
+            d.set_item("error_f64", c.error_f64)?;
+            d.set_item("worst_cost_f32", c.worst_cost_f32)?;
+            d.set_item("worst_cost_f64", c.worst_cost_f64)?;
+            d.set_item("fallback_f32", c.fallback_f32)?;
+            d.set_item("fallback_f64", c.fallback_f64)?;
+            d.set_item("diverged_f32", c.diverged_f32)?;
+            out.set_item("precision_check", d)?;
+        }
+    }
+    out.set_item("warnings", ex.warnings.clone())?;
+    if !ex.warnings.is_empty() {
+        let cls = py
+            .import(crate::errors::ERRORS_MODULE)?
+            .getattr("OismWarning")?;
+        for w in &ex.warnings {
+            let msg = std::ffi::CString::new(w.replace('\0', " ")).unwrap_or_default();
+            PyErr::warn(py, &cls, &msg, 1)?;
+        }
+    }
     Ok(out)
 }

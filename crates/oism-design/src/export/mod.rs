@@ -146,6 +146,30 @@ pub struct Accuracy {
     pub diverged: bool,
 }
 
+/// What single precision costs, measured by two runs of the embedded loop
+/// ([`crate::simulate::simulate_embedded`]) from the design's x(0) with γ = 0 over the horizon:
+/// the exported f32 tables against the same controller's f64 tables.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PrecisionCheck {
+    /// max |x − x̂| after t_c, f32 and f64.
+    pub error_f32: f64,
+    /// See [`PrecisionCheck::error_f32`].
+    pub error_f64: f64,
+    /// Worst plant cost, f32 and f64 (None: no LQ weights, or the run diverged).
+    pub worst_cost_f32: Option<f64>,
+    /// See [`PrecisionCheck::worst_cost_f32`].
+    pub worst_cost_f64: Option<f64>,
+    /// When the f32 estimator fell back to its prior x̃ (s), if it did.
+    pub fallback_f32: Option<f64>,
+    /// The same in f64.
+    pub fallback_f64: Option<f64>,
+    /// Whether the f32 run diverged.
+    pub diverged_f32: bool,
+}
+
+/// The relative change of the worst cost from f64 to f32 above which an f32 export warns.
+pub const F32_COST_TOLERANCE: f64 = 1e-2;
+
 /// How the tables were coarsened to fit a budget.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Coarsening {
@@ -172,6 +196,11 @@ pub struct Export {
     pub state_len: usize,
     /// The coarsening done to fit the budget (None: none was needed or asked).
     pub coarsening: Option<Coarsening>,
+    /// f32 tables against f64 on the design's x(0) (None: f64 export, or no x(0) recorded).
+    pub precision_check: Option<PrecisionCheck>,
+    /// What the export could not promise (an f32 loop that falls back or diverges, …): one
+    /// sentence each. The CLI prints them and exits 1; `Controller.export` warns.
+    pub warnings: Vec<String>,
     /// The header comment of every file (without comment markers), one line each.
     pub header: Vec<String>,
     /// The Rust file.
@@ -301,6 +330,29 @@ pub fn export(ctrl: &Controller, notes: &DesignNotes, opts: &ExportOptions) -> R
         state_len,
         &coarsening,
     );
+    let (precision_check, warnings) = match (&notes.x0, prec) {
+        (Some(x0), Precision::F32) => {
+            let c = precision_check(&used, x0, notes)?;
+            let w = precision_warnings(&c);
+            (Some(c), w)
+        }
+        _ => (None, vec![]),
+    };
+    let mut header = header;
+    if let Some(c) = &precision_check {
+        header.push(format!(
+            "f32 against f64 (embedded loop from x(0), gamma = 0, over T): max|x - x_hat| after t_c {:.3e} (f64 {:.3e}); worst plant cost {} (f64 {}); estimator fall-back {} (f64 {})",
+            c.error_f32,
+            c.error_f64,
+            opt(c.worst_cost_f32),
+            opt(c.worst_cost_f64),
+            c.fallback_f32.map_or("none".into(), |t| format!("at t = {t} s")),
+            c.fallback_f64.map_or("none".into(), |t| format!("at t = {t} s")),
+        ));
+    }
+    for w in &warnings {
+        header.push(format!("WARNING: {w}"));
+    }
     let rust = emit_rust::file(&tables, prec, &header, notes, ctrl.n());
     let (c_header, c_source) = emit_c::controller(&tables, prec, &header, notes, &used);
     let c_plant = emit_c::plant(&used, &header, notes.x0.as_deref())?;
@@ -310,12 +362,74 @@ pub fn export(ctrl: &Controller, notes: &DesignNotes, opts: &ExportOptions) -> R
         total_bytes,
         state_len,
         coarsening,
+        precision_check,
+        warnings,
         header,
         rust,
         c_header,
         c_source,
         c_plant,
     })
+}
+
+/// The f32 and f64 embedded loops of `ctrl` from x(0) with γ = 0 over the horizon.
+fn precision_check(ctrl: &Controller, x0: &[f64], notes: &DesignNotes) -> Result<PrecisionCheck> {
+    use crate::simulate::simulate_embedded;
+    let horizon = ctrl.config().horizon;
+    let costs = notes.costs.as_ref();
+    let t32 = ctrl.embedded::<f32>()?;
+    let t64 = ctrl.embedded::<f64>()?;
+    let a = simulate_embedded(
+        ctrl,
+        &t32.tables(),
+        x0,
+        &Gamma::Zero,
+        horizon,
+        costs,
+        false,
+        |_, _, _| {},
+    )?;
+    let b = simulate_embedded(
+        ctrl,
+        &t64.tables(),
+        x0,
+        &Gamma::Zero,
+        horizon,
+        costs,
+        false,
+        |_, _, _| {},
+    )?;
+    Ok(PrecisionCheck {
+        error_f32: a.converged_error,
+        error_f64: b.converged_error,
+        worst_cost_f32: a.worst_cost,
+        worst_cost_f64: b.worst_cost,
+        fallback_f32: a.fallback_time,
+        fallback_f64: b.fallback_time,
+        diverged_f32: a.diverged.is_some(),
+    })
+}
+
+/// The sentences an f32 export must say (see [`Export::warnings`]).
+fn precision_warnings(c: &PrecisionCheck) -> Vec<String> {
+    let mut w = vec![];
+    if c.diverged_f32 {
+        w.push("the f32 loop diverges on the design's x(0): do not deploy these f32 tables".into());
+    }
+    if let (Some(t), None) = (c.fallback_f32, c.fallback_f64) {
+        w.push(format!(
+            "in f32 the finite-time estimator falls back to its prior at t = {t} s (f64: never): its windows' checks are tighter than f32 rounding; design the controller for output noise >= 1e-6 (the tuning's noise option) before an f32 export (docs/embedded.md)"
+        ));
+    }
+    if let (Some(a), Some(b)) = (c.worst_cost_f32, c.worst_cost_f64) {
+        let rel = (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
+        if !(rel <= F32_COST_TOLERANCE) {
+            w.push(format!(
+                "in f32 the worst plant cost is {a:.6e}, {rel:.2e} relative from f64's {b:.6e} (over {F32_COST_TOLERANCE})"
+            ));
+        }
+    }
+    w
 }
 
 /// Two runs from x(0) with γ = 0 over the horizon, full and coarse.
