@@ -79,7 +79,10 @@ impl Error {
             message: message.into(),
         }
     }
-    /// The variant's name, as used for the Python class (`"ShapeError"`, ...).
+    /// The variant's name (`"ShapeError"`, ...).
+    #[deprecated(
+        note = "match the variants instead; the Python classes are mapped in oism-py (errors.rs)"
+    )]
     pub fn kind(&self) -> &'static str {
         match self {
             Error::Shape { .. } => "ShapeError",

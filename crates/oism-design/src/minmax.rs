@@ -60,14 +60,24 @@ pub struct MinMaxDesign {
 impl MinMaxDesign {
     /// `(K(t), k(t))` with u0 = −(K x + k).
     pub fn gain(&self, t: f64) -> (nalgebra::DMatrix<f64>, DVector<f64>) {
-        let (m, n) = (self.system.m(), self.system.n());
-        let mut row = vec![0.0; m * (n + 1)];
-        self.schedule.eval_into(t, &mut row);
-        (
-            nalgebra::DMatrix::from_row_slice(m, n, &row[..m * n]),
-            DVector::from_column_slice(&row[m * n..]),
-        )
+        schedule_gain(&self.schedule, self.system.m(), self.system.n(), t)
     }
+}
+
+/// `(K(t), k(t))` of a gain schedule whose rows are `K` (m×n̄, row-major) then `k` (m): the
+/// one reading of the table, for a design and for a controller's copy of its schedule.
+pub fn schedule_gain(
+    schedule: &Table,
+    m: usize,
+    n: usize,
+    t: f64,
+) -> (nalgebra::DMatrix<f64>, DVector<f64>) {
+    let mut row = vec![0.0; m * (n + 1)];
+    schedule.eval_into(t, &mut row);
+    (
+        nalgebra::DMatrix::from_row_slice(m, n, &row[..m * n]),
+        DVector::from_column_slice(&row[m * n..]),
+    )
 }
 
 /// Options of [`minmax_lq`].

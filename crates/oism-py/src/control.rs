@@ -905,11 +905,13 @@ impl PyController {
         #[pyo3(from_py_with = args::t)] t: f64,
     ) -> PyResult<crate::design::Gain<'py>> {
         finite(t, "t").py_err()?;
-        let (m, n) = (self.ctrl.m(), self.ctrl.n());
-        let mut row = vec![0.0; m * (n + 1)];
-        self.ctrl.config().schedule.eval_into(t, &mut row);
-        let k = nalgebra::DMatrix::from_row_slice(m, n, &row[..m * n]);
-        Ok((mat_to_py(py, &k), vec_to_py(py, &row[m * n..])))
+        let (k, kv) = oism_design::minmax::schedule_gain(
+            &self.ctrl.config().schedule,
+            self.ctrl.m(),
+            self.ctrl.n(),
+            t,
+        );
+        Ok((mat_to_py(py, &k), vec_to_py(py, kv.as_slice())))
     }
     /// The JSON document (format `oism-controller` v2, plus `x_tilde0` and `mu`, checksummed).
     ///

@@ -13,18 +13,20 @@ use std::sync::{Arc, Mutex};
 /// The Python module that defines the exception classes.
 pub const ERRORS_MODULE: &str = "oism._errors";
 
-/// The Python class name for a variant, keyed by [`Error::kind`]. `Error::Value` is
-/// `InvalidValueError` (exported as `oism.OismValueError` too) so it does not shadow the
-/// builtin `ValueError`, from which it also inherits.
+/// The Python class of each variant, matched here (the core knows nothing of Python; the
+/// match is exhaustive, so a variant added to `oism_core::Error` does not compile until it is
+/// given its class). `Error::Value` is `InvalidValueError` (exported as `oism.OismValueError`
+/// too) so it does not shadow the builtin `ValueError`, from which it also inherits.
+/// `Error::Interrupted` re-raises Python's exception or is a plain `KeyboardInterrupt` (see
+/// [`to_py`]); its entry here is the base class.
 pub fn class_name(err: &Error) -> &'static str {
-    match err.kind() {
-        "ShapeError" => "ShapeError",
-        "ValueError" => "InvalidValueError",
-        "AssumptionError" => "AssumptionError",
-        "DesignError" => "DesignError",
-        "DivergenceError" => "DivergenceError",
-        // A variant added to oism-core later, before this table learns it: still an OismError.
-        _ => "OismError",
+    match err {
+        Error::Shape { .. } => "ShapeError",
+        Error::Value { .. } => "InvalidValueError",
+        Error::Assumption { .. } => "AssumptionError",
+        Error::Design { .. } => "DesignError",
+        Error::Divergence { .. } => "DivergenceError",
+        Error::Interrupted => "OismError",
     }
 }
 
@@ -237,7 +239,7 @@ pub fn detached_with<T: Send>(
     }
 }
 
-/// A sample error of each kind (the names of [`Error::kind`]).
+/// A sample error of each kind (named after its variant: `ShapeError`, `ValueError`, ...).
 pub fn sample(kind: &str) -> Option<Error> {
     Some(match kind {
         "ShapeError" => Error::shape("A", "3x3", "3x2"),
@@ -261,7 +263,9 @@ pub fn sample(kind: &str) -> Option<Error> {
     })
 }
 
-/// Test hook: raises the Python exception that a sample error of `kind` maps to.
+/// Test hook: raises the Python exception that a sample error of `kind` maps to (built only
+/// with the `test-hooks` feature, which the wheel does not enable).
+#[cfg(feature = "test-hooks")]
 #[pyfunction]
 #[pyo3(name = "_raise_error")]
 pub fn raise_error(kind: &str) -> PyResult<()> {
@@ -274,7 +278,9 @@ pub fn raise_error(kind: &str) -> PyResult<()> {
     }
 }
 
-/// Test hook: panics inside a guarded call, to check that a panic becomes a `DesignError`.
+/// Test hook: panics inside a guarded call, to check that a panic becomes a `DesignError`
+/// (built only with the `test-hooks` feature).
+#[cfg(feature = "test-hooks")]
 #[pyfunction]
 #[pyo3(name = "_panic")]
 pub fn panic_hook(py: Python<'_>) -> PyResult<()> {
@@ -298,7 +304,6 @@ mod tests {
         ];
         for (kind, class) in cases {
             let e = sample(kind).expect("sample exists");
-            assert_eq!(e.kind(), kind, "sample of {kind} has the wrong variant");
             assert_eq!(class_name(&e), class, "{kind}");
         }
         assert!(sample("nope").is_none());

@@ -44,7 +44,11 @@ fn _oism(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(design::minmax_lq, m)?)?;
     m.add_function(wrap_pyfunction!(design::finite_horizon_lq, m)?)?;
     m.add_function(wrap_pyfunction!(design::paper_example, m)?)?;
-    m.add_function(wrap_pyfunction!(errors::raise_error, m)?)?;
-    m.add_function(wrap_pyfunction!(errors::panic_hook, m)?)?;
+    // Test hooks (`_raise_error`, `_panic`): only in a build with `--features test-hooks`.
+    #[cfg(feature = "test-hooks")]
+    {
+        m.add_function(wrap_pyfunction!(errors::raise_error, m)?)?;
+        m.add_function(wrap_pyfunction!(errors::panic_hook, m)?)?;
+    }
     Ok(())
 }

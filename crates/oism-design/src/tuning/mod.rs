@@ -28,6 +28,7 @@
 mod finite_time;
 mod hierarchy;
 mod luenberger;
+pub mod options;
 mod report;
 mod sliding;
 mod solvers;
@@ -183,6 +184,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         c_atk_ahat_norms: c_atk_ahat,
         delta_term,
         bound: spec.bound,
+        time_varying_gains: spec.time_varying_gains,
         r_bound0,
         eps_s: spec.eps_s,
         beta_margin: spec.beta_margin,

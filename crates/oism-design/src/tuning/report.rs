@@ -34,6 +34,8 @@ pub struct Gains {
     pub delta_term: bool,
     /// The bound used.
     pub bound: BoundKind,
+    /// Whether the gains follow the decaying bound (false: constant).
+    pub time_varying_gains: bool,
     /// The bound on |r(t)| itself at t = 0 (`κ r0` or `r0 c_h`).
     pub r_bound0: f64,
     /// ε_s.

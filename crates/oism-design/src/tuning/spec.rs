@@ -12,7 +12,7 @@ use oism_core::{
     Controller, ControllerConfig, Coordinates, Error, Injection, ObserverConfig, PlantBlocks,
     Profile, Result, Switching, Table,
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The bound `q(t) ≥ |γ(t)|` of A2.
 #[derive(Clone, Debug, Serialize)]
@@ -45,7 +45,7 @@ impl Bound {
 }
 
 /// How the decaying bound on `|M r(t)|` (r = x − x̃, |r(0)| ≤ r0) is obtained.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum BoundKind {
     /// The paper's eq. (24) with the constants of docs/method.md §3.1: `|M|·κ e^{−ηt} r0`, κ = √cond(P_l),
@@ -58,7 +58,7 @@ pub enum BoundKind {
 }
 
 /// Which output injection the observer uses (see [`oism_core::observer`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum InjectionKind {
     /// [`InjectionKind::FiniteTime`] in sliding-compensated coordinates (every l),
