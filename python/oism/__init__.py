@@ -13,7 +13,7 @@ this package re-exports them and adds pure-Python helpers.
 
 from __future__ import annotations
 
-from . import _oism, examples, studies
+from . import _methods, _oism, examples, studies
 from ._errors import (
     AssumptionError,
     CheckpointWarning,
@@ -48,6 +48,9 @@ from ._oism import (
 from .sweep import Ball, RandomSines, SweepResult, replay, sweep
 
 __version__: str = _oism.__version__
+
+# plot, to_dataframe and the gains report: Python methods of the extension's classes.
+_methods.attach()
 
 __all__ = [
     "Plant",

@@ -28,7 +28,9 @@
 //!   "costs": {"q": [..], "g": [..], "r": [[..]], "designed": [..], "designed_value": ..} | null,
 //!   "x0": [...] | null,            // the nominal initial state of the design
 //!   "q_bound": 1.0 | null,          // the bound on |γ| the gains were tuned for
-//!   "gains": {...} | null           // tuning::Gains, for information only (ignored on load)
+//!   "mu": 2.0 | null,               // the bound μ on |x_a(0)| the gains were tuned for (optional)
+//!   "x_tilde0": [...] | null,       // the observer's initial estimate (optional; null: zero)
+//!   "gains": {...} | null           // tuning::options::report, for information (not rebuilt)
 //! }
 //! ```
 //!
@@ -51,7 +53,8 @@
 //! [`save`] writes atomically (a temporary file in the same folder, then a rename) and refuses
 //! a document over the cap, so that whatever it writes can be read back.
 use crate::simulate::CostWeights;
-use crate::tuning::Gains;
+use crate::tuning::{ControllerSpec, Gains};
+use crate::MinMaxDesign;
 use oism_core::{Controller, ControllerConfig, Error, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -86,8 +89,15 @@ pub struct SavedController {
     /// The bound q on |γ| used by the tuning.
     #[serde(default)]
     pub q_bound: Option<f64>,
-    /// The tuning record (written, not read back).
-    #[serde(default, skip_deserializing)]
+    /// The bound μ the gains were tuned for.
+    #[serde(default)]
+    pub mu: Option<f64>,
+    /// The observer's initial estimate x̃(0) (None: zero).
+    #[serde(default)]
+    pub x_tilde0: Option<Vec<f64>>,
+    /// The tuning record ([`crate::tuning::options::report`]; records of earlier releases are
+    /// flat `tuning::Gains`). Read back for information only: nothing is rebuilt from it.
+    #[serde(default)]
     pub gains: Option<serde_json::Value>,
 }
 
@@ -107,8 +117,26 @@ impl SavedController {
             costs,
             x0,
             q_bound,
-            gains: gains.and_then(|g| serde_json::to_value(g).ok()),
+            mu: None,
+            x_tilde0: None,
+            gains: gains.map(|g| crate::tuning::options::report(g, ctrl.config())),
         }
+    }
+    /// Tunes the controller of `spec` for a min-max design: the document of what it needs (the
+    /// design's costs and x(0), q, μ, x̃(0), the tuning's report), the controller and the
+    /// tuning's record.
+    pub fn tune(des: &MinMaxDesign, spec: &ControllerSpec) -> Result<(Self, Controller, Gains)> {
+        let (ctrl, gains) = spec.from_design(des)?;
+        let mut saved = Self::new(
+            &ctrl,
+            Some(CostWeights::from_system(&des.system, Some(des))),
+            Some(des.x0.as_slice().to_vec()),
+            Some(spec.q.max()),
+            Some(&gains),
+        );
+        saved.mu = Some(spec.mu);
+        saved.x_tilde0 = spec.x_tilde0.as_ref().map(|v| v.as_slice().to_vec());
+        Ok((saved, ctrl, gains))
     }
     /// Rebuilds the controller (validating it).
     pub fn build(&self) -> Result<Controller> {
@@ -131,7 +159,25 @@ impl SavedController {
         let v: SavedController = serde_json::from_value(doc)
             .map_err(|e| Error::value("json", format!("not an oism controller: {e}")))?;
         v.check_costs()?;
+        v.check_states()?;
         Ok(v)
+    }
+    /// `x0` and `x_tilde0` have one entry per state of the stack, all finite.
+    fn check_states(&self) -> Result<()> {
+        let n: usize = self.controller.plants.iter().map(|p| p.a.nrows()).sum();
+        for (name, x) in [("x0", &self.x0), ("x_tilde0", &self.x_tilde0)] {
+            if let Some(x) = x {
+                if x.len() != n {
+                    return Err(Error::shape(
+                        name,
+                        format!("({n},)"),
+                        format!("({},)", x.len()),
+                    ));
+                }
+                finite_all(x, name)?;
+            }
+        }
+        Ok(())
     }
     /// `costs` agrees with the plants: `q[a]`, `g[a]` n_a×n_a, `r` m×m, one `designed` cost
     /// per plant, all finite.
@@ -417,6 +463,32 @@ pub fn write_text(path: impl AsRef<Path>, text: &str) -> Result<()> {
         return Err(fail(e.to_string()));
     }
     Ok(())
+}
+
+/// `MinMaxDesign.save` (Python) and the like: the controller of the default tuning
+/// ([`ControllerSpec::new`]) for dt, a constant bound q ≥ |γ| and μ, written to `path`.
+pub fn save_tuned(
+    path: impl AsRef<Path>,
+    des: &MinMaxDesign,
+    dt: f64,
+    q: f64,
+    mu: f64,
+) -> Result<()> {
+    if !(q.is_finite() && q >= 0.0) {
+        return Err(Error::value(
+            "q",
+            format!("must be finite and >= 0, got {q}"),
+        ));
+    }
+    if !(mu.is_finite() && mu > 0.0) {
+        return Err(Error::value(
+            "mu",
+            format!("must be finite and > 0, got {mu}"),
+        ));
+    }
+    let spec = ControllerSpec::new(crate::tuning::Bound::Constant(q), mu, dt);
+    let (saved, _, _) = SavedController::tune(des, &spec)?;
+    save(path, &saved)
 }
 
 /// Writes a saved controller to a file (atomically, see [`write_text`]).

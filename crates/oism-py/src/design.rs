@@ -250,18 +250,10 @@ impl PyMinMaxDesign {
         #[pyo3(from_py_with = args::q)] q: f64,
         #[pyo3(from_py_with = args::mu)] mu: f64,
     ) -> PyResult<()> {
-        crate::control::save_design(slf, path, dt, q, mu)
-    }
-    /// The design figure: `oism.plots.plot_design(self)` (λ* and the gain schedule; needs
-    /// matplotlib).
-    ///
-    /// Returns
-    /// -------
-    /// matplotlib.figure.Figure
-    fn plot<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        slf.py()
-            .import("oism.plots")?
-            .call_method1("plot_design", (slf,))
+        let des = &slf.get().inner;
+        crate::errors::detached(slf.py(), || {
+            oism_design::io::save_tuned(&path, des, dt, q, mu)
+        })
     }
     fn __repr__(&self) -> String {
         let i = &self.inner;

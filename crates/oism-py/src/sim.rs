@@ -468,57 +468,6 @@ impl PyTrajectory {
             divergence,
         })
     }
-    /// An overview figure of the run: `oism.plots.plot_trajectory(self, system=system)`
-    /// (needs matplotlib). `system` (a `MultiPlant`, optional) splits x by plant.
-    ///
-    /// Parameters
-    /// ----------
-    /// system : MultiPlant, optional
-    ///
-    /// Returns
-    /// -------
-    /// matplotlib.figure.Figure
-    ///
-    /// Raises
-    /// ------
-    /// ImportError
-    ///     If matplotlib cannot be imported.
-    #[pyo3(signature = (system = None))]
-    fn plot<'py>(
-        slf: &Bound<'py, Self>,
-        system: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        let py = slf.py();
-        let kw = PyDict::new(py);
-        kw.set_item("system", system)?;
-        py.import("oism.plots")?
-            .call_method("plot_trajectory", (slf,), Some(&kw))
-    }
-    /// The run as a pandas DataFrame, one row per recorded sample:
-    /// `oism.frames.trajectory_frame(self, system)` (needs pandas, ``pip install '.[pandas]'``).
-    ///
-    /// Parameters
-    /// ----------
-    /// system : MultiPlant, optional
-    ///     Splits x and y by plant (columns ``x1_1``, ...).
-    ///
-    /// Returns
-    /// -------
-    /// pandas.DataFrame
-    ///
-    /// Raises
-    /// ------
-    /// ImportError
-    ///     If pandas is not installed.
-    #[pyo3(signature = (system = None))]
-    fn to_dataframe<'py>(
-        slf: &Bound<'py, Self>,
-        system: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        slf.py()
-            .import("oism.frames")?
-            .call_method1("trajectory_frame", (slf, system))
-    }
 }
 
 fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {

@@ -35,6 +35,13 @@ impl Bound {
             }
         }
     }
+    /// The largest q (of a table: its largest entry).
+    pub fn max(&self) -> f64 {
+        match self {
+            Bound::Constant(c) => *c,
+            Bound::Table(t) => t.values.iter().copied().fold(0.0, f64::max),
+        }
+    }
     pub(super) fn validate(&self) -> Result<()> {
         let p = match self {
             Bound::Constant(c) => Profile::Constant(*c),
