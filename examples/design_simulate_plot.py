@@ -30,7 +30,8 @@ def main() -> int:
     print(f"lambda* = {des.weights.round(4)}, V* = {des.value:.6f} (certified gap {des.gap:.1e})")
 
     ctrl = oism.Controller(des, dt=args.dt or ex.dt, q=ex.q, mu=ex.mu)
-    print(f"gains: t_c = {ctrl.gains['t_c']:.4g} s, tau = {ctrl.gains['tau']:.3g}")
+    observer = ctrl.gains["observer"]
+    print(f"gains: t_c = {observer['estimator']['t_c']:.4g} s, tau = {observer['tau']:.3g}")
     rec = max(1, round(0.001 / ctrl.dt))  # about one row per millisecond
     traj = oism.simulate(ctrl, ex.x0, gamma=ex.gamma, T=args.T, record_every=rec)
     full = oism.simulate(ctrl, ex.x0, gamma=ex.gamma, T=args.T, full_state=True, record_every=rec)

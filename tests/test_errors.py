@@ -10,6 +10,14 @@ import pytest
 import oism
 from oism import _oism, config
 
+# The test hooks `_raise_error` / `_panic` exist only in a build with `--features test-hooks`
+# (.ci/run builds so; the wheel does not ship them). The mapping itself is also checked by the
+# oism-py unit tests (crates/oism-py/src/errors.rs) and by the API-level tests below.
+hooks = pytest.mark.skipif(
+    not hasattr(_oism, "_raise_error"),
+    reason="built without the test-hooks feature (maturin develop --features test-hooks)",
+)
+
 KINDS = {
     "ShapeError": oism.ShapeError,
     "ValueError": oism.InvalidValueError,
@@ -19,6 +27,7 @@ KINDS = {
 }
 
 
+@hooks
 @pytest.mark.parametrize("kind, cls", KINDS.items())
 def test_each_variant_maps_to_its_class(kind: str, cls: type) -> None:
     with pytest.raises(cls) as info:
@@ -28,6 +37,7 @@ def test_each_variant_maps_to_its_class(kind: str, cls: type) -> None:
     assert str(info.value)
 
 
+@hooks
 def test_value_kinds_are_also_builtin_value_errors() -> None:
     for kind in ("ShapeError", "ValueError"):
         with pytest.raises(ValueError):
@@ -39,12 +49,14 @@ def test_value_kinds_are_also_builtin_value_errors() -> None:
     assert oism.OismValueError is oism.InvalidValueError
 
 
+@hooks
 def test_unknown_kind_is_an_invalid_value_error_named_kind() -> None:
     with pytest.raises(oism.InvalidValueError, match="unknown error kind") as info:
         _oism._raise_error("NoSuchError")
     assert info.value.name == "kind"
 
 
+@hooks
 def test_attributes() -> None:
     with pytest.raises(oism.ShapeError) as s:
         _oism._raise_error("ShapeError")
@@ -62,6 +74,7 @@ def test_attributes() -> None:
     assert e.value == np.inf and e.trajectory is None
 
 
+@hooks
 def test_errors_pickle_with_their_attributes() -> None:
     for kind in KINDS:
         with pytest.raises(oism.OismError) as info:
@@ -72,6 +85,7 @@ def test_errors_pickle_with_their_attributes() -> None:
         assert back.__dict__ == info.value.__dict__
 
 
+@hooks
 def test_a_rust_panic_becomes_a_design_error() -> None:
     with pytest.raises(oism.DesignError, match="internal error"):
         _oism._panic()

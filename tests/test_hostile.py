@@ -252,8 +252,6 @@ BASELINES: dict[str, Baseline] = {
         dict(seed=1, mu=1.0, q=1.0, k=3, omega_min=0.2, omega_max=5.0, T=0.005, settle_time=None, record_every=1),
     ),
     "_paper_example": lambda w: (_oism._paper_example, [], {}),
-    "_raise_error": lambda w: (_oism._raise_error, ["ShapeError"], {}),
-    "_panic": lambda w: (_oism._panic, [], {}),
     # Plant / MultiPlant
     "Plant": lambda w: (_oism.Plant, [A, B, C], dict(Q=None, G=None, d=None)),
     "Plant.from_statespace": lambda w: (_oism.Plant.from_statespace, [StateSpace()], dict(Q=None, G=None, d=None)),
@@ -313,6 +311,10 @@ BASELINES: dict[str, Baseline] = {
     "TanhState.bound": lambda w: (oism.TanhState(1.0).bound, [1], {}),
     "TanhState.__reduce__": lambda w: (oism.TanhState(1.0).__reduce__, [], {}),
 }
+# The test hooks, when built in (`--features test-hooks`, as .ci/run does).
+if hasattr(_oism, "_raise_error"):
+    BASELINES["_raise_error"] = lambda w: (_oism._raise_error, ["ShapeError"], {})
+    BASELINES["_panic"] = lambda w: (_oism._panic, [], {})
 
 # The Python entry points of the audit (issue 6).
 PYTHON_BASELINES: dict[str, Baseline] = {

@@ -82,7 +82,7 @@ def test_controller_attributes_and_gains(ctrl: oism.Controller, des: oism.MinMax
     assert g["windows"][-1]["t"] == pytest.approx(g["t_c"])
     assert set(g["b"]) == {"table"}
     assert all(w["rank"] <= 9 for w in g["windows"]) and g["windows"][-1]["rank"] == 9
-    assert g["tau"] == pytest.approx(1e-2) and g["bound"] == "envelope"
+    assert g["tau"] == pytest.approx(1e-2) and g["bound"]["kind"] == "envelope"
     assert g["coordinates"] == "sliding_compensated"
     assert g["r0"] == pytest.approx(np.sqrt(3) * 1.5)
     assert set(g["beta"]) == {"table"} and isinstance(g["beta"]["table"]["values"], np.ndarray)
@@ -106,7 +106,7 @@ def test_paper_preset_and_overrides(des: oism.MinMaxDesign, x0_off: np.ndarray) 
     )
     g = c.gains
     assert g["beta"] == {"constant": 4.0} and g["m"] == [{"constant": 5.0}]
-    assert g["tau"] == 0.01 and g["filter_order"] == 1 and g["bound"] == "lyapunov"
+    assert g["tau"] == 0.01 and g["filter_order"] == 1 and g["bound"]["kind"] == "lyapunov"
     assert g["coordinates"] == "paper"
     assert {"beta", "m_gains", "tau"} <= set(g["overridden"])
     tr = oism.simulate(c, x0_off, T=0.2)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -16,7 +17,9 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_stubtest() -> None:
-    r = _run("mypy.stubtest", "oism._oism")
+    # The allowlist: the test hooks, present only in a `--features test-hooks` build.
+    allow = str(Path(__file__).with_name("stubtest-allowlist.txt"))
+    r = _run("mypy.stubtest", "oism._oism", "--allowlist", allow, "--ignore-unused-allowlist")
     assert r.returncode == 0, r.stdout + r.stderr
 
 

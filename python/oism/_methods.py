@@ -66,13 +66,36 @@ class GainsReport(dict):  # type: ignore[type-arg]
         )
         return value
 
+    def __contains__(self, key: object) -> bool:
+        if dict.__contains__(self, key):
+            return True
+        try:
+            self._flat(key) if isinstance(key, str) else None
+        except KeyError:
+            return False
+        return isinstance(key, str)
+
     def get(self, key: Any, default: Any = None) -> Any:
-        if key in self:
+        if dict.__contains__(self, key):
             return dict.__getitem__(self, key)
         try:
             return self.__missing__(key)
         except KeyError:
             return default
+
+    def flat(self) -> dict[str, Any]:
+        """The report in the flat form of earlier releases (no warnings): every key of
+        ``"diagnostics"`` and each part's value under its old name."""
+        if not dict.__contains__(self, "diagnostics"):
+            return dict(self)
+        out: dict[str, Any] = dict(dict.__getitem__(self, "diagnostics"))
+        for key in (*FLAT_PATHS, *_ESTIMATOR_KEYS, "u1", "u1_width"):
+            try:
+                out[key] = self._flat(key)[0]
+            except KeyError:
+                pass
+        out["divergence_limit"] = dict.get(self, "divergence_limit")
+        return out
 
     def _flat(self, key: str) -> tuple[Any, str]:
         def at(p: tuple[str, ...]) -> Any:
@@ -89,14 +112,16 @@ class GainsReport(dict):  # type: ignore[type-arg]
             if key == "u1":
                 return law, _path(("sliding", "switching", "law"))
             return sw.get("width"), _path(("sliding", "switching", "width"))
+        if key == "divergence_limit":
+            return at(("divergence_limit",)), _path(("divergence_limit",))
         if key in FLAT_PATHS:
             return at(FLAT_PATHS[key]), _path(FLAT_PATHS[key])
-        est = self.get("observer", {}).get("estimator", {}) if "observer" in self else {}
-        if key in _ESTIMATOR_KEYS and _ESTIMATOR_KEYS[key] in est and key not in self.get("diagnostics", {}):
-            p = ("observer", "estimator", _ESTIMATOR_KEYS[key])
-            return at(p), _path(p)
-        p = ("diagnostics", key)
-        return at(p), _path(p)
+        est = dict.get(self, "observer", {}).get("estimator", {})
+        if key in _ESTIMATOR_KEYS and _ESTIMATOR_KEYS[key] in est:
+            e = ("observer", "estimator", _ESTIMATOR_KEYS[key])
+            return at(e), _path(e)
+        d = ("diagnostics", key)
+        return at(d), _path(d)
 
 
 _raw_gains = _oism.Controller.gains
@@ -109,6 +134,12 @@ def _gains(self: Any) -> GainsReport:
 _gains.__doc__ = _raw_gains.__doc__
 
 
+def _check(self: Any, cls: type, method: str) -> None:
+    # As a method of the extension's class refuses another self (a TypeError).
+    if not isinstance(self, cls):
+        raise TypeError(f"{cls.__name__}.{method} needs a {cls.__name__}, got {type(self).__name__}")
+
+
 def _design_plot(self: Any) -> Any:
     """The design figure: :func:`oism.plots.plot_design` (λ* and the gain schedule; needs
     matplotlib).
@@ -117,6 +148,7 @@ def _design_plot(self: Any) -> Any:
     -------
     matplotlib.figure.Figure
     """
+    _check(self, _oism.MinMaxDesign, "plot")
     from .plots import plot_design
 
     return plot_design(self)
@@ -139,6 +171,7 @@ def _trajectory_plot(self: Any, system: Optional[Any] = None) -> Any:
     ImportError
         If matplotlib cannot be imported.
     """
+    _check(self, _oism.Trajectory, "plot")
     from .plots import plot_trajectory
 
     return plot_trajectory(self, system=system)
@@ -162,6 +195,7 @@ def _trajectory_frame(self: Any, system: Optional[Any] = None) -> Any:
     ImportError
         If pandas is not installed.
     """
+    _check(self, _oism.Trajectory, "to_dataframe")
     from .frames import trajectory_frame
 
     return trajectory_frame(self, system)
@@ -170,6 +204,6 @@ def _trajectory_frame(self: Any, system: Optional[Any] = None) -> Any:
 def attach() -> None:
     """Attaches the methods (once, at ``import oism``)."""
     _oism.Controller.gains = property(_gains, doc=_raw_gains.__doc__)  # type: ignore[method-assign,assignment]
-    _oism.MinMaxDesign.plot = _design_plot  # type: ignore[attr-defined]
-    _oism.Trajectory.plot = _trajectory_plot  # type: ignore[attr-defined]
-    _oism.Trajectory.to_dataframe = _trajectory_frame  # type: ignore[attr-defined]
+    _oism.MinMaxDesign.plot = _design_plot  # type: ignore[method-assign]
+    _oism.Trajectory.plot = _trajectory_plot  # type: ignore[method-assign]
+    _oism.Trajectory.to_dataframe = _trajectory_frame  # type: ignore[method-assign]

@@ -1,10 +1,12 @@
 # Type stubs of the Rust extension module oism._oism (crates/oism-py). Checked against the
 # compiled module by tests/test_stubs.py (mypy.stubtest).
 import os
-from typing import Any, Callable, Iterable, Optional, Sequence, Union, final
+from typing import Any, Callable, Iterable, Literal, Optional, Sequence, TypedDict, Union, final
 
 import numpy as np
 import numpy.typing as npt
+
+from ._methods import GainsReport
 
 _F64 = npt.NDArray[np.float64]
 _ArrayLike = npt.ArrayLike
@@ -12,6 +14,77 @@ _KnownInput = Union[None, npt.ArrayLike, Callable[[float], npt.ArrayLike]]
 _Amplitude = Union[float, Sequence[float], npt.NDArray[np.float64]]
 _Path = Union[str, os.PathLike[str]]
 _Profile = Union[float, dict[str, Any]]
+_Profiles = Union[_Profile, Sequence[_Profile]]
+
+# The gains options (`Controller(gains=...)`), nested along the method's parts; every key is
+# optional and an unknown key is an error (oism_design::tuning::options). `ctrl.gains` reports
+# the chosen values in the same shape, plus "diagnostics".
+class _AutoEstimator(TypedDict):
+    kind: Literal["auto"]
+
+class _FiniteTimeEstimator(TypedDict, total=False):
+    kind: Literal["finite_time"]
+    t_c: float
+    noise: float
+
+class _UnitVectorEstimator(TypedDict, total=False):
+    kind: Literal["unit_vector"]
+    M: _Profiles
+    delta_term: bool
+    margin: float
+    floor: float
+
+class _SuperTwistingEstimator(TypedDict, total=False):
+    kind: Literal["super_twisting"]
+    alpha: _Profiles
+    # `lambda` is a keyword: dict(kind="super_twisting", ...) cannot spell it; {"lambda": ...} can.
+    delta_term: bool
+    margin: float
+    floor: float
+
+class _DifferentiatorEstimator(TypedDict, total=False):
+    kind: Literal["differentiator"]
+    lipschitz: _Profile
+    margin: float
+    floor: float
+
+_Estimator = Union[
+    _AutoEstimator, _FiniteTimeEstimator, _UnitVectorEstimator, _SuperTwistingEstimator, _DifferentiatorEstimator
+]
+
+class _ObserverOptions(TypedDict, total=False):
+    coordinates: Literal["sliding_compensated", "paper"]
+    L: _ArrayLike
+    tau: float
+    filter_order: int
+    lag_compensation: bool
+    estimator: _Estimator
+
+class _UnitSwitching(TypedDict):
+    law: Literal["unit"]
+
+class _BoundaryLayerSwitching(TypedDict, total=False):
+    law: Literal["boundary_layer"]
+    width: float
+
+class _SlidingOptions(TypedDict, total=False):
+    beta: _Profile
+    eps_s: float
+    margin: float
+    switching: Union[_UnitSwitching, _BoundaryLayerSwitching]
+
+class _BoundOptions(TypedDict, total=False):
+    kind: Literal["envelope", "lyapunov"]
+    kappa: float
+    eta: float
+    time_varying: bool
+
+class _GainOptions(TypedDict, total=False):
+    preset: Literal["auto", "paper"]
+    observer: _ObserverOptions
+    sliding: _SlidingOptions
+    bound: _BoundOptions
+    divergence_limit: float
 
 __all__ = [
     "__version__",
@@ -34,8 +107,6 @@ __all__ = [
     "sweep_runs",
     "replay_run",
     "_paper_example",
-    "_raise_error",
-    "_panic",
 ]
 
 __version__: str
@@ -267,11 +338,12 @@ class Controller:
         q: Union[float, dict[str, Any]] = 1.0,
         mu: float = 2.0,
         tau: Optional[float] = None,
-        gains: Union[str, dict[str, Any], None] = "auto",
+        # dict[str, Any]: the flat keys of earlier releases (deprecated).
+        gains: Union[str, _GainOptions, dict[str, Any], None] = "auto",
         x_tilde0: Optional[_ArrayLike] = None,
     ) -> Controller: ...
     @property
-    def gains(self) -> dict[str, Any]: ...
+    def gains(self) -> GainsReport: ...
     @property
     def dt(self) -> float: ...
     @property
@@ -395,5 +467,3 @@ def replay_run(
     record_every: int = 1,
 ) -> Trajectory: ...
 def _paper_example() -> tuple[MultiPlant, _F64, float]: ...
-def _raise_error(kind: str) -> None: ...
-def _panic() -> None: ...

@@ -184,7 +184,8 @@ def execute(cfg: Any, out_dir: Optional[Path], *, out: Optional[TextIO] = None,
             raise cfg._error("controller.gains", f"refused by oism.Controller: {e}") from e
         raise
     timings["controller"] = time.perf_counter() - t1
-    gains = dict(ctrl.gains or {})
+    # The flat view (summary.json and the printed report keep their format).
+    gains = ctrl.gains.flat()
     print(f"controller: dt = {cfg.dt:g}, q = {cfg.q:g}, mu = {cfg.mu:g}; gains "
           f"({'automatic' if cfg.gains == 'auto' else 'automatic with overrides'}):", file=out)
     print(gains_report(gains), file=out)

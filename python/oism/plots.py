@@ -60,7 +60,7 @@ FIGSIZE_PX: Tuple[int, int] = (int(FIGSIZE[0] * DPI), int(FIGSIZE[1] * DPI))
 #: Label of every time axis (the loop's time is in seconds).
 TIME_LABEL = "time t [s]"
 #: The zoom panels cover t ∈ [0, ZOOM_TC · t_c], t_c the observer's designed convergence time
-#: (``traj.summary()["t_c"]``, ``ctrl.gains["t_c"]``): the estimate's transient.
+#: (``traj.summary()["t_c"]``, ``ctrl.gains["observer"]["estimator"]["t_c"]``): the estimate's transient.
 ZOOM_TC = 4.0
 
 
@@ -446,6 +446,12 @@ def fig_u0(traj: Any, full_state: Any = None, *, pyplot: Optional[bool] = None) 
     return fig
 
 
+def _beta(ctrl: Any) -> Any:
+    """β(t) of a controller's report (``ctrl.gains["sliding"]["beta"]``; None if unknown)."""
+    gains = getattr(ctrl, "gains", None) or {}
+    return (gains.get("sliding") or {}).get("beta") if isinstance(gains, dict) else None
+
+
 def _profile_at(prof: Any, t: np.ndarray) -> Optional[np.ndarray]:
     """A gain profile of ``ctrl.gains`` (``{"constant": c}``, ``{"exp": {c0, c1, rate}}``,
     ``{"table": {t0, h, width, values}}``, linear between nodes) at the times ``t``; the
@@ -474,7 +480,7 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
     """|s_j(t)| of the output integral sliding variable ``s = G y + σ`` (docs/method.md §2, eqs. (11), (13)) on a
     log scale; zeros (s(0) = 0 exactly) are not drawn.
 
-    The reference is β(t)·dt, the width of a sampled sliding mode, from ``ctrl.gains["beta"]``
+    The reference is β(t)·dt, the width of a sampled sliding mode, from ``ctrl.gains["sliding"]["beta"]``
     when ``ctrl`` (the :class:`oism.Controller` of the run) is given, else the constant
     ``beta_dt`` (default: ``max β·dt`` of ``traj.summary()``). Within one sample s also drifts
     by the matched disturbance, so |s| stays within about (β(t) + |γ(t)|)·dt and crosses
@@ -520,8 +526,7 @@ def fig_s(traj: Any, *, pyplot: Optional[bool] = None, beta_dt: Optional[float] 
     g = np.abs(_as2d(g)).max(axis=1)
     beta_t: Optional[np.ndarray] = None
     if ctrl is not None:
-        gains = dict(getattr(ctrl, "gains", None) or {})
-        b = _profile_at(gains.get("beta"), t)
+        b = _profile_at(_beta(ctrl), t)
         if b is not None:
             beta_t = b * float(ctrl.dt)
     if beta_t is None and beta_dt is None:
@@ -771,7 +776,7 @@ def s_caption(traj: Any, ctrl: Any = None) -> str:
     """The caption of :func:`fig_s`: why |s| can exceed β·dt, from the run's own β(t)."""
     text = "|s(t)| on a log scale: s(0) = 0 (no reaching phase) and |s| = O(β dt)"
     t = np.asarray(traj.t, dtype=float)
-    b = _profile_at(dict(getattr(ctrl, "gains", None) or {}).get("beta"), t) if ctrl is not None else None
+    b = _profile_at(_beta(ctrl), t) if ctrl is not None else None
     tc = _t_c(traj)
     s = np.abs(_as2d(np.asarray(traj.s, dtype=float)))
     if _high_start(t, s, None if b is None else b * float(ctrl.dt), tc) is not None:

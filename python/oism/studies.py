@@ -135,7 +135,7 @@ def accuracy_vs_dt(
         rows.append(
             {
                 "dt": float(ctrl.dt),
-                "tau": float(ctrl.gains["tau"]),
+                "tau": float(ctrl.gains["observer"]["tau"]),
                 "settled_error": err,
                 "ratio": previous / err if err > 0 else math.nan,
             }

@@ -76,6 +76,17 @@ pub struct Tuning {
     pub tau_arg: bool,
 }
 
+/// A conversion error inside a `gains=` value names its key (`gains.L`, not `gains.L[0][0]`).
+fn whole_key(e: Error) -> Error {
+    match e {
+        Error::Value { name, message } if name.starts_with("gains.") && name.contains('[') => {
+            let key = name.split('[').next().unwrap_or(&name).to_string();
+            Error::Value { name: key, message }
+        }
+        other => other,
+    }
+}
+
 /// Reads the arguments of `oism.Controller(des, dt, q, mu, tau, gains, x_tilde0)` for a design
 /// of n̄ states and p̄ outputs: conversion only, the options and their checks are
 /// `oism_design::tuning::options` (dt against the horizon is the spec's rule, checked by the
@@ -114,11 +125,11 @@ pub fn tuning(
     }
     let (options, deprecations) = match gains.filter(|g| !g.is_none()) {
         None => (GainOptions::default(), vec![]),
-        Some(g) => GainOptions::from_value(&pyjson::from_py(g, "gains")?)?,
+        Some(g) => GainOptions::from_value(&pyjson::from_py(g, "gains").map_err(whole_key)?)?,
     };
     let mut spec = options
         .spec(q, mu, dt, tau, n, p)
-        .map_err(|e| options.rename(e, &deprecations, false))?;
+        .map_err(|e| options.rename(e, &deprecations, tau.is_some()))?;
     if let Some(x) = x_tilde0.filter(|x| !x.is_none()) {
         let v = vector(x, "x_tilde0")?;
         if v.len() != n {
@@ -185,18 +196,21 @@ pub fn tuning(
 /// ``gains``: ``"auto"`` (the finite-time observer of docs/observer.md: the estimate converges
 /// by a designed ``t_c`` ≤ 0.05 T, projected onto the a-priori bound ``b(t)``, with a β that
 /// covers it), ``"paper"`` (the paper's realisation: first-order filter, τ = √dt, constant
-/// gains, paper coordinates, unit vector), or a dict of overrides — ``preset`` ("auto"/"paper",
-/// the base), ``t_c`` (seconds), ``noise`` (the output noise σ that t_c is designed for),
-/// ``beta``, ``M`` (one profile or one per level), ``L`` (n̄×p̄), ``tau``, ``filter_order``,
-/// ``injection`` ("auto", "finite_time", "unit_vector", "super_twisting", "differentiator"), ``coordinates`` ("sliding_compensated", "paper"),
-/// ``bound`` ("envelope", "lyapunov"), ``time_varying``, ``lag_compensation``, ``delta_term``,
-/// ``eps_s``, ``beta_margin``, ``m_margin``, ``m_floor``, ``kappa``, ``eta``, ``st_alpha``,
-/// ``st_lambda``, ``lipschitz``, ``divergence_limit``, ``u1`` ("boundary_layer", the default:
-/// u1 = −β s / max(|s|, φ); "unit": the paper's −β unit(s), the "paper" preset's), ``u1_width``
-/// (φ in units of β(t)·dt, default 1, ≥ 0.5; docs/sliding.md). A gain profile is a number (constant),
-/// ``{"c0", "c1", "rate"}`` (c0 + c1·exp(−rate·t)), ``{"h", "values", "t0"}`` (a table) or a
-/// profile as reported in ``ctrl.gains``. ``x_tilde0``: the observer's initial estimate x̃(0)
-/// (default zero; it enters r0 = √N μ + |x̃(0)|).
+/// gains, paper coordinates, unit vector, u1 = −β unit(s)), or a dict of options nested along
+/// the method's parts (docs/gains.md): ``preset`` ("auto"/"paper", the base), ``observer``
+/// (``coordinates``, ``L``, ``tau``, ``filter_order``, ``lag_compensation``, ``estimator``: one
+/// of ``{"kind": "auto"}``, ``{"kind": "finite_time", "t_c", "noise"}``, ``{"kind":
+/// "unit_vector", "M", "delta_term", "margin", "floor"}``, ``{"kind": "super_twisting",
+/// "alpha", "lambda", "delta_term", "margin", "floor"}``, ``{"kind": "differentiator",
+/// "lipschitz", "margin", "floor"}``), ``sliding`` (``beta``, ``eps_s``, ``margin``,
+/// ``switching``: ``{"law": "boundary_layer", "width": 1.0}``, the default, or ``{"law":
+/// "unit"}``), ``bound`` (``kind`` "envelope"/"lyapunov", ``kappa``, ``eta``,
+/// ``time_varying``) and ``divergence_limit``. An unknown key is an error. A gain profile is a
+/// number (constant), ``{"c0", "c1", "rate"}`` (c0 + c1·exp(−rate·t)), ``{"h", "values",
+/// "t0"}`` (a table) or a profile as reported in ``ctrl.gains``. The flat keys of earlier
+/// releases (``{"tau": ..., "M": ..., "u1": ...}``) still work, with a ``DeprecationWarning``
+/// naming the new path. ``x_tilde0``: the observer's initial estimate x̃(0) (default zero; it
+/// enters r0 = √N μ + |x̃(0)|).
 ///
 /// Examples
 /// --------
@@ -364,11 +378,13 @@ impl PyController {
         Ok(c)
     }
 
-    /// Every value the tuning chose (or was given): `tuning::Gains` as a dict (plus the
-    /// observer's `coordinates` and the `divergence_limit` of the configuration), matrices and
-    /// vectors as numpy arrays, gain profiles as `{"constant": c}`, `{"exp": {"c0", "c1",
-    /// "rate"}}` or `{"table": {"t0", "h", "width", "values"}}`. Empty if unknown (a file
-    /// written without it). A new dict each call.
+    /// Every value the tuning chose (or was given), in the shape of ``gains=``: ``observer``,
+    /// ``sliding``, ``bound``, ``divergence_limit``, plus ``diagnostics`` (r0, the norms, the
+    /// poles, the rules, the windows, ``warnings``, ...; docs/gains.md). Matrices and vectors as
+    /// numpy arrays, gain profiles as ``{"constant": c}``, ``{"exp": {"c0", "c1", "rate"}}`` or
+    /// ``{"table": {"t0", "h", "width", "values"}}``. Empty if unknown (a file written without
+    /// it). A new dict each call; the flat keys of earlier releases are answered with a
+    /// ``DeprecationWarning``.
     #[getter]
     fn gains<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         match &self.gains {

@@ -572,11 +572,14 @@ fn translate(o: &Map<String, Value>) -> Result<(Value, Vec<Deprecation>)> {
             s.insert("width".into(), w.clone());
         }
         insert(&mut root, "sliding.switching", Value::Object(s));
-        for k in ["u1", "u1_width"] {
+        for (k, new) in [
+            ("u1", "sliding.switching.law"),
+            ("u1_width", "sliding.switching.width"),
+        ] {
             if o.contains_key(k) {
                 notes.push(Deprecation {
                     old: k.into(),
-                    new: Some("sliding.switching".into()),
+                    new: Some(new.into()),
                 });
             }
         }
@@ -591,6 +594,9 @@ fn check_unused(k: &str, v: &Value) -> Result<()> {
     match k {
         "M" | "st_alpha" | "st_lambda" => {
             let ps = serde_json::from_value::<Profiles>(v.clone()).map_err(err)?;
+            if ps.to_vec().is_empty() {
+                return Err(Error::value(&name, "must not be empty"));
+            }
             for (i, p) in ps.to_vec().iter().enumerate() {
                 p.validate(&format!("{name}[{i}]"))?;
             }
