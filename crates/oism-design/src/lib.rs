@@ -49,6 +49,7 @@
 pub mod examples;
 pub mod interrupt;
 pub mod io;
+pub mod limits;
 pub mod linalg;
 pub mod minmax;
 pub mod model;

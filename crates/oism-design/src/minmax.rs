@@ -668,6 +668,12 @@ pub fn minmax_lq_with(
 ) -> Result<MinMaxDesign> {
     let n = sys.n();
     crate::linalg::check_vec("x0", x0.as_slice(), n)?;
+    if !oism_core::num::norm(x0.as_slice()).is_finite() {
+        return Err(Error::value(
+            "x0",
+            "its norm overflows (entries too large for floating point)",
+        ));
+    }
     if !(horizon.is_finite() && horizon > 0.0) {
         return Err(Error::value(
             "T",
@@ -683,6 +689,7 @@ pub fn minmax_lq_with(
     if opts.max_iterations == 0 {
         return Err(Error::value("max_iterations", "must be >= 1"));
     }
+    crate::limits::check_iterations(opts.max_iterations)?;
     let nplants = sys.n_plants();
     let structured = match method {
         RiccatiMethod::Auto => n >= STRUCTURED_MIN_N,
@@ -690,13 +697,18 @@ pub fn minmax_lq_with(
         RiccatiMethod::Structured => true,
     };
     if let Some(k) = opts.grid {
-        if k < 24 {
-            return Err(Error::value(
-                "grid",
-                format!("grid of {k} steps is too coarse (at least 24)"),
-            ));
-        }
+        crate::limits::check_grid(k, n, 24)?;
     }
+    // The stacked data of the λ search (weights λ_a ≤ 1): Ā, B̄, R, blkdiag(Q_a), blkdiag(G_a).
+    let ones = vec![1.0; nplants];
+    crate::linalg::check_lq_scale(
+        &sys.a,
+        &sys.b,
+        &sys.r,
+        &sys.weighted_q(&ones),
+        &sys.weighted_g(&ones),
+        horizon,
+    )?;
     if opts.d_tol.is_nan() || opts.d_tol <= 0.0 {
         return Err(Error::value(
             "d_tol",

@@ -14,42 +14,14 @@ use oism_design::{MinMaxDesign, MinMaxOptions};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 
-/// Finest grid a binding accepts (steps).
-pub const MAX_GRID: usize = 10_000_000;
-/// Largest number of floats a user-given grid may make a design store (grid × (n² + n),
-/// 2 GiB): larger requests are refused before any allocation (an allocation failure would
-/// abort the interpreter).
-pub const MAX_GRID_VALUES: f64 = (1u64 << 28) as f64;
-/// Most iterations of the min-max search a binding accepts.
-pub const MAX_ITERATIONS: usize = 10_000;
+pub use oism_design::limits::{MAX_GRID, MAX_GRID_VALUES, MAX_ITERATIONS};
 
-/// A user-given grid: `None`, or between `min` and [`MAX_GRID`] steps and at most
-/// [`MAX_GRID_VALUES`] floats for a state of size n.
+/// A user-given grid: `None`, or a count within `oism_design::limits::check_grid`.
 pub fn grid_arg(grid: Option<i64>, n: usize, min: usize) -> oism_core::Result<Option<usize>> {
     let Some(k) = opt_count(grid, "grid")? else {
         return Ok(None);
     };
-    if k < min {
-        return Err(oism_core::Error::value(
-            "grid",
-            format!("grid of {k} steps is too coarse (at least {min})"),
-        ));
-    }
-    if k > MAX_GRID {
-        return Err(oism_core::Error::value(
-            "grid",
-            format!("grid of {k} steps is too fine (at most {MAX_GRID})"),
-        ));
-    }
-    let values = (k as f64 + 1.0) * ((n * n + n) as f64);
-    if values > MAX_GRID_VALUES {
-        return Err(oism_core::Error::value(
-            "grid",
-            format!(
-                "grid of {k} steps for n = {n} would store {values:.3e} floats (at most {MAX_GRID_VALUES:.3e}); use a coarser grid"
-            ),
-        ));
-    }
+    oism_design::limits::check_grid(k, n, min)?;
     Ok(Some(k))
 }
 
@@ -319,41 +291,12 @@ pub fn minmax_lq(
     #[pyo3(from_py_with = args::max_iterations)] max_iterations: i64,
 ) -> PyResult<PyMinMaxDesign> {
     let sys = &system.get().inner;
+    // Conversion only: oism_design::minmax_lq checks x0, T, the grid, the iterations and the
+    // scale of the data (one validator per argument).
     let (x0, opts) = guarded(|| {
         let x0 = vector(x0, "x0")?;
-        let n = sys.n();
-        oism_design::linalg::check_vec("x0", x0.as_slice(), n)?;
-        if !oism_core::num::norm(x0.as_slice()).is_finite() {
-            return Err(oism_core::Error::value(
-                "x0",
-                "its norm overflows (entries too large for floating point)",
-            ));
-        }
-        if !(T.is_finite() && T > 0.0) {
-            return Err(oism_core::Error::value(
-                "T",
-                format!("horizon must be finite and > 0, got {T}"),
-            ));
-        }
-        let grid = grid_arg(grid, n, 24)?;
+        let grid = opt_count(grid, "grid")?;
         let max_iterations = opt_count(Some(max_iterations), "max_iterations")?.unwrap_or(0);
-        if max_iterations > MAX_ITERATIONS {
-            return Err(oism_core::Error::value(
-                "max_iterations",
-                format!("must be <= {MAX_ITERATIONS}, got {max_iterations}"),
-            ));
-        }
-        // The stacked data of the λ search (weights λ_a ≤ 1): Ā, B̄, R, blkdiag(Q_a),
-        // blkdiag(G_a).
-        let ones = vec![1.0; sys.n_plants()];
-        oism_design::linalg::check_lq_scale(
-            &sys.a,
-            &sys.b,
-            &sys.r,
-            &sys.weighted_q(&ones),
-            &sys.weighted_g(&ones),
-            T,
-        )?;
         Ok((
             x0,
             MinMaxOptions {

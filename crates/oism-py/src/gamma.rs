@@ -82,7 +82,7 @@ fn finite(name: &str, v: f64) -> Result<f64> {
 }
 
 /// Most channels `bound(m)` accepts.
-const MAX_CHANNELS: i64 = 1_000_000;
+const MAX_CHANNELS: i64 = oism_design::limits::MAX_CHANNELS as i64;
 
 /// Checks the `m` of `bound(m)` against an amplitude: 1 ≤ m ≤ 10⁶, and equal to the length of a
 /// per-channel amplitude.

@@ -23,47 +23,13 @@ use pyo3::types::{PyDict, PyTuple};
 /// The names of the recorded series, in order.
 const SERIES: [&str; 9] = ["x", "x_hat", "y", "u", "u0", "u1", "s", "u0_true", "gamma"];
 
-/// Most samples (steps) of one run a binding accepts: T/dt above this is refused before the
-/// loop starts (at ~1 µs per sample that is already a quarter of an hour).
-pub const MAX_STEPS: f64 = 1e9;
-/// Most floats a run may record (2^29, 4 GiB): the recorded rows are reserved up front, and an
-/// allocation failure would abort the interpreter, so larger requests are refused first.
-pub const MAX_RECORDED_VALUES: f64 = (1u64 << 29) as f64;
-/// Most sines per run of a sweep.
-pub const MAX_SINES: i64 = 10_000;
+pub use oism_design::limits::{MAX_RECORDED_VALUES, MAX_STEPS};
+/// Most sines per run of a sweep (`oism_design::limits::MAX_SINES`).
+pub const MAX_SINES: i64 = oism_design::limits::MAX_SINES as i64;
 
-/// Checks the length of a run before it starts: `T/dt` samples at most [`MAX_STEPS`], and (if
-/// it records, every `record_every`-th sample of the `width` recorded floats per sample) at
-/// most [`MAX_RECORDED_VALUES`] recorded floats.
+/// Checks the length of a run before it starts (`oism_design::limits::check_run`).
 fn check_run_size(horizon: f64, dt: f64, record_every: Option<usize>, width: usize) -> Result<()> {
-    if !(horizon.is_finite() && horizon >= dt) {
-        return Err(Error::value(
-            "T",
-            format!("must be finite and >= dt = {dt} (at least one step), got {horizon}"),
-        ));
-    }
-    let steps = (horizon / dt).round();
-    if steps.is_nan() || steps > MAX_STEPS {
-        return Err(Error::value(
-            "T",
-            format!(
-                "T = {horizon} with dt = {dt} is {steps:.3e} samples (at most {MAX_STEPS:e} per run)"
-            ),
-        ));
-    }
-    if let Some(k) = record_every {
-        let rows = (steps / k as f64).floor() + 2.0;
-        let values = rows * (width as f64 + 1.0);
-        if values > MAX_RECORDED_VALUES {
-            return Err(Error::value(
-                "record_every",
-                format!(
-                    "recording every {k}-th of {steps:.3e} samples would keep {values:.3e} floats (at most {MAX_RECORDED_VALUES:.3e}); raise record_every"
-                ),
-            ));
-        }
-    }
-    Ok(())
+    oism_design::limits::check_run(horizon, dt, record_every, width)
 }
 
 /// Floats recorded per sample: x, x̂ (n̄ each), y (p̄), u, u0, u1, s, u0(x), γ (m each).

@@ -232,6 +232,10 @@ pub fn simulate_with(
     if opts.record_every == 0 {
         return Err(Error::value("record_every", "must be >= 1"));
     }
+    if horizon >= dt {
+        // x, x̂ (n̄ each), y (p̄), u, u0, u1, s, u0(x), γ (m each) per recorded sample.
+        crate::limits::check_run(horizon, dt, Some(opts.record_every), 2 * n + p + 6 * m)?;
+    }
     if !(opts.noise.is_finite() && opts.noise >= 0.0) {
         return Err(Error::value(
             "noise",

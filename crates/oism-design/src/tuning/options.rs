@@ -357,7 +357,7 @@ impl TryFrom<ProfileInput> for GainProfile {
 /// A gain profile from JSON, named `name` in its error.
 pub fn profile(v: &Value, name: &str) -> Result<Profile> {
     let p = serde_json::from_value::<GainProfile>(v.clone())
-        .map_err(|e| Error::value(&name, profile_message(&e.to_string())))?
+        .map_err(|e| Error::value(name, profile_message(&e.to_string())))?
         .0;
     p.validate(name)?;
     Ok(p)
@@ -889,7 +889,7 @@ impl GainOptions {
             spec.time_varying_gains = tv;
         }
         if let Some(d) = self.divergence_limit {
-            if !(d > 0.0) {
+            if d.is_nan() || d <= 0.0 {
                 return Err(Error::value(
                     "gains.divergence_limit",
                     format!("must be > 0, got {d}"),
