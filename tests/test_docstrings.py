@@ -31,7 +31,7 @@ import pytest
 
 import oism
 
-MODULES = ["oism", "oism.examples", "oism.sweep", "oism.config", "oism.studies", "oism.frames", "oism.plots"]
+MODULES = ["oism", "oism.examples", "oism.montecarlo", "oism.config", "oism.studies", "oism.frames", "oism.plots"]
 STUB = Path(oism.__file__).with_name("_oism.pyi")
 
 

@@ -23,7 +23,7 @@ import pytest
 
 import oism
 
-sweep_mod = importlib.import_module("oism.sweep")
+sweep_mod = importlib.import_module("oism.montecarlo")
 
 T = 0.5
 DT = 1e-3
@@ -730,3 +730,15 @@ def test_dask_backend_matches_local(ctrl: Any, tmp_path: Path) -> None:
         with pytest.raises(oism.InvalidValueError) as e:
             _run(bad, n=4, backend="dask", client=client)
         assert e.value.name == "ctrl"
+
+
+def test_the_old_module_path_is_a_deprecated_alias() -> None:
+    # The package oism.montecarlo does not shadow the function oism.sweep; the old module path
+    # still resolves for one release, with a warning, and leaves the function in place.
+    import oism.montecarlo
+
+    with pytest.warns(DeprecationWarning, match="oism.montecarlo.Ball"):
+        from oism.sweep import Ball
+    assert Ball is oism.montecarlo.Ball is oism.Ball
+    assert callable(oism.sweep) and oism.sweep is oism.montecarlo.sweep
+    assert oism.Ball.__module__ == "oism.montecarlo"

@@ -13,7 +13,7 @@ this package re-exports them and adds pure-Python helpers.
 
 from __future__ import annotations
 
-from . import _methods, _oism, examples, studies
+from . import _methods, _oism, examples, montecarlo, studies
 from ._errors import (
     AssumptionError,
     CheckpointWarning,
@@ -45,7 +45,10 @@ from ._oism import (
     minmax_lq,
     simulate,
 )
-from .sweep import Ball, RandomSines, SweepResult, replay, sweep
+# The deprecated module path oism.sweep is loaded first, so that importing it later does not
+# rebind the name oism.sweep (the function) to the module.
+from . import sweep as _sweep_module  # noqa: F401
+from .montecarlo import Ball, RandomSines, SweepResult, replay, sweep
 
 __version__: str = _oism.__version__
 
@@ -70,6 +73,7 @@ __all__ = [
     "TanhState",
     "examples",
     "studies",
+    "montecarlo",
     "OismError",
     "ShapeError",
     "InvalidValueError",

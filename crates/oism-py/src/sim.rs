@@ -543,20 +543,7 @@ pub fn simulate(
         } else {
             vector(x0, "x0")?.as_slice().to_vec()
         };
-        if v.len() != n {
-            return Err(Error::shape(
-                "x0",
-                format!("({n},)"),
-                format!("({},)", v.len()),
-            ));
-        }
-        oism_core::error::check_finite("x0", &v)?;
-        if !oism_core::num::norm(&v).is_finite() {
-            return Err(Error::value(
-                "x0",
-                "its norm overflows (entries too large for floating point)",
-            ));
-        }
+        // Its length, finiteness and norm: the plant simulator's check (PlantSim).
         Ok(v)
     })
     .py_err()?;

@@ -213,14 +213,7 @@ pub fn simulate_with(
     let plant = ctrl.plant();
     let (n, p, m, np) = (plant.n(), plant.p(), plant.m(), plant.n_plants());
     let dt = ctrl.dt();
-    if x0_true.len() != n {
-        return Err(Error::shape(
-            "x0",
-            format!("({n},)"),
-            format!("({},)", x0_true.len()),
-        ));
-    }
-    oism_core::error::check_finite("x0", x0_true)?;
+    // x0 is the plant simulator's (PlantSim::with_plant checks it: one validator per argument).
     gamma.validate(m, n)?;
     let horizon = opts.horizon.unwrap_or(ctrl.config().horizon);
     if !(horizon.is_finite() && horizon >= 0.0) {

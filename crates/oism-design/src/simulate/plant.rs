@@ -86,6 +86,12 @@ impl PlantSim {
             ));
         }
         oism_core::error::check_finite("x0", x0)?;
+        if !oism_core::num::norm(x0).is_finite() {
+            return Err(Error::value(
+                "x0",
+                "its norm overflows (entries too large for floating point)",
+            ));
+        }
         let rm = |a: &DMatrix<f64>| -> Vec<f64> {
             (0..a.nrows())
                 .flat_map(|i| (0..a.ncols()).map(move |j| (i, j)))
