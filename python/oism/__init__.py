@@ -14,6 +14,10 @@ this package re-exports them and adds pure-Python helpers.
 from __future__ import annotations
 
 from . import _methods, _oism, examples, montecarlo, studies
+
+# The deprecated module path oism.sweep is loaded first, so that importing it later does not
+# rebind the name oism.sweep (the function) to the module.
+from . import sweep as _sweep_module  # noqa: F401
 from ._errors import (
     AssumptionError,
     CheckpointWarning,
@@ -45,9 +49,6 @@ from ._oism import (
     minmax_lq,
     simulate,
 )
-# The deprecated module path oism.sweep is loaded first, so that importing it later does not
-# rebind the name oism.sweep (the function) to the module.
-from . import sweep as _sweep_module  # noqa: F401
 from .montecarlo import Ball, RandomSines, SweepResult, replay, sweep
 
 __version__: str = _oism.__version__
