@@ -426,6 +426,12 @@ pub fn singular_values(m: &DMatrix<f64>) -> DVector<f64> {
     }
 }
 
+/// The spectral norm ‖M‖₂ = σ_max (0 for an empty matrix; a NaN singular value is ignored, so
+/// check finiteness first): the one spectral norm of the workspace.
+pub fn spectral_norm(m: &DMatrix<f64>) -> f64 {
+    singular_values(m).iter().copied().fold(0.0, f64::max)
+}
+
 /// Relative tolerance of numerical rank decisions (the same rule as `oism_design::linalg`).
 pub const RANK_TOL: f64 = 1e-9;
 

@@ -43,7 +43,8 @@
 //! P̃ the truncated series and F the Riccati right-hand side evaluated independently.
 use crate::model::MultiPlant;
 use crate::riccati::{GridInput, Motion, BOOLE, SUBSTEPS};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
+use oism_core::num::{row_major, spectral_norm as spectral};
 use oism_core::{Error, Result, Table};
 
 /// `(d0, d1, X d0, X d1)`: the known-input products fused into a pass over X.
@@ -76,23 +77,6 @@ pub struct Structure {
     /// Q_a, G_a row-major.
     q: Vec<Vec<f64>>,
     g: Vec<Vec<f64>>,
-}
-
-fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
-    let mut v = Vec::with_capacity(m.len());
-    for i in 0..m.nrows() {
-        for j in 0..m.ncols() {
-            v.push(m[(i, j)]);
-        }
-    }
-    v
-}
-
-fn spectral(m: &DMatrix<f64>) -> f64 {
-    crate::linalg::singular_values(m)
-        .iter()
-        .copied()
-        .fold(0.0, f64::max)
 }
 
 /// Which of `Zero`, `Constant`, `Nodes` the known input is, with its value and slope over a step.

@@ -92,12 +92,7 @@ impl PlantSim {
                 "its norm overflows (entries too large for floating point)",
             ));
         }
-        let rm = |a: &DMatrix<f64>| -> Vec<f64> {
-            (0..a.nrows())
-                .flat_map(|i| (0..a.ncols()).map(move |j| (i, j)))
-                .map(|(i, j)| a[(i, j)])
-                .collect()
-        };
+        let rm = oism_core::num::row_major;
         let (mut phi, mut gam, mut del, mut c) = (vec![], vec![], vec![], vec![]);
         for b in plant.blocks() {
             let ds = discretise(&b.a, &b.b, ctrl.dt());

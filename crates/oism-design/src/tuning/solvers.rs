@@ -234,12 +234,7 @@ pub(super) fn conditioning(m: &DMatrix<f64>) -> f64 {
     }
 }
 
-pub(super) fn norm2(m: &DMatrix<f64>) -> f64 {
-    crate::linalg::singular_values(m)
-        .iter()
-        .copied()
-        .fold(0.0, f64::max)
-}
+pub(super) use oism_core::num::spectral_norm as norm2;
 
 #[cfg(test)]
 mod tests {
