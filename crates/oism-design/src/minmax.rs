@@ -162,17 +162,153 @@ pub enum RiccatiMethod {
 /// crossover, BENCHMARKS.md).
 pub const STRUCTURED_MIN_N: usize = 24;
 
-/// The Riccati solver of the λ search, with its grid and known input.
-enum Oracle {
-    Dense {
-        d: GridInput,
-        steps: usize,
-    },
-    Structured {
-        st: Box<crate::structured::Structure>,
-        panels: Vec<f64>,
-        d: GridInput,
-    },
+/// The LQ solver of the λ search (docs/method.md §2): the motion and costs at a weight λ, and
+/// the gain schedule of λ*, each with its own grid and sampled known input. The dense Riccati
+/// sweep ([`DenseSweep`]) and the structured one ([`StructuredSweep`]) are its two
+/// implementations, chosen by [`RiccatiMethod`].
+trait LqSolver: Send + Sync {
+    /// The sampled known input the solves use.
+    fn input(&self) -> &GridInput;
+    /// The same solver with its known input times `s`.
+    fn scaled(self: Box<Self>, s: f64) -> Box<dyn LqSolver>;
+    /// The closed-loop motion at λ from `x0` (the input as sampled, scaled or not).
+    fn motion(
+        &self,
+        sys: &MultiPlant,
+        lambda: &[f64],
+        x0: &DVector<f64>,
+        horizon: f64,
+    ) -> Result<Motion>;
+    /// The schedule of λ* on the fine grid, and its Riccati residual; `d_fine` is the unscaled
+    /// input on that grid and `1/scale` undoes the search's scaling of [`Self::input`].
+    fn schedule(
+        &self,
+        sys: &MultiPlant,
+        lambda: &[f64],
+        horizon: f64,
+        fine: usize,
+        d_fine: &GridInput,
+        scale: f64,
+    ) -> Result<(Table, f64)>;
+    /// The interpolation error of d where it is interpolated linearly.
+    fn d_error(&self, sys: &MultiPlant, horizon: f64, fine: usize) -> Result<f64>;
+}
+
+/// The dense Riccati sweep on a uniform search grid of `steps`.
+struct DenseSweep {
+    d: GridInput,
+    steps: usize,
+}
+
+/// The structured sweep of [`crate::structured`] on its panels.
+struct StructuredSweep {
+    st: Box<crate::structured::Structure>,
+    panels: Vec<f64>,
+    d: GridInput,
+}
+
+impl LqSolver for DenseSweep {
+    fn input(&self) -> &GridInput {
+        &self.d
+    }
+    fn scaled(self: Box<Self>, s: f64) -> Box<dyn LqSolver> {
+        Box::new(DenseSweep {
+            d: scaled_input(&self.d, s),
+            steps: self.steps,
+        })
+    }
+    fn motion(
+        &self,
+        sys: &MultiPlant,
+        lambda: &[f64],
+        x0: &DVector<f64>,
+        horizon: f64,
+    ) -> Result<Motion> {
+        let q = sys.weighted_q(lambda);
+        let g = sys.weighted_g(lambda);
+        let sched = solve_lq(
+            &sys.a,
+            &sys.b,
+            &q,
+            &sys.r,
+            horizon,
+            &g,
+            self.d.clone(),
+            Some(self.steps),
+        )?;
+        sched.motion(x0)
+    }
+    fn schedule(
+        &self,
+        sys: &MultiPlant,
+        lambda: &[f64],
+        horizon: f64,
+        fine: usize,
+        d_fine: &GridInput,
+        _scale: f64,
+    ) -> Result<(Table, f64)> {
+        let mut sched = solve_lq(
+            &sys.a,
+            &sys.b,
+            &sys.weighted_q(lambda),
+            &sys.r,
+            horizon,
+            &sys.weighted_g(lambda),
+            d_fine.clone(),
+            Some(fine),
+        )?;
+        sched.residual = sched.compute_residual();
+        crate::interrupt::poll_now()?; // the residual stops early (NaN) once interrupted
+        Ok((sched.gain_table(), sched.residual))
+    }
+    fn d_error(&self, sys: &MultiPlant, horizon: f64, fine: usize) -> Result<f64> {
+        Ok(d_midpoint_error(sys, horizon, fine)?.0)
+    }
+}
+
+impl LqSolver for StructuredSweep {
+    fn input(&self) -> &GridInput {
+        &self.d
+    }
+    fn scaled(self: Box<Self>, s: f64) -> Box<dyn LqSolver> {
+        let StructuredSweep { st, panels, d } = *self;
+        Box::new(StructuredSweep {
+            st,
+            panels,
+            d: scaled_input(&d, s),
+        })
+    }
+    fn motion(
+        &self,
+        _sys: &MultiPlant,
+        lambda: &[f64],
+        x0: &DVector<f64>,
+        _horizon: f64,
+    ) -> Result<Motion> {
+        let sw = self.st.solve(lambda, &self.panels, &self.d, false)?;
+        sw.motion(&self.st, x0, &self.panels, &self.d)
+    }
+    fn schedule(
+        &self,
+        _sys: &MultiPlant,
+        lambda: &[f64],
+        horizon: f64,
+        fine: usize,
+        _d_fine: &GridInput,
+        scale: f64,
+    ) -> Result<(Table, f64)> {
+        // The search's d was scaled (exactly, by a power of two): the schedule's is not.
+        let sw = self.st.solve(
+            lambda,
+            &self.panels,
+            &scaled_input(&self.d, 1.0 / scale),
+            true,
+        )?;
+        Ok((sw.gain_table(horizon, fine), sw.residual))
+    }
+    fn d_error(&self, sys: &MultiPlant, _horizon: f64, _fine: usize) -> Result<f64> {
+        Ok(d_node_error(sys, &self.panels)?.0)
+    }
 }
 
 /// The values of a sampled known input.
@@ -193,93 +329,48 @@ fn scaled_input(d: &GridInput, s: f64) -> GridInput {
     }
 }
 
-impl Oracle {
-    fn input(&self) -> &GridInput {
-        match self {
-            Oracle::Dense { d, .. } | Oracle::Structured { d, .. } => d,
-        }
-    }
-
-    /// The same solver with its known input times `s`.
-    fn scaled(self, s: f64) -> Self {
-        if s == 1.0 {
-            return self;
-        }
-        match self {
-            Oracle::Dense { d, steps } => Oracle::Dense {
-                d: scaled_input(&d, s),
-                steps,
-            },
-            Oracle::Structured { st, panels, d } => Oracle::Structured {
-                st,
-                panels,
-                d: scaled_input(&d, s),
-            },
-        }
-    }
-    /// The solve at λ from the *scaled* x0 (the oracle's d is scaled alike); `unscale` (the
-    /// inverse of the scale) turns the scaled costs back into the problem's, `h·unscale²`.
-    fn solve(
-        &self,
-        sys: &MultiPlant,
-        lambda: &[f64],
-        x0: &DVector<f64>,
-        horizon: f64,
-        unscale: f64,
-    ) -> Result<Column> {
-        let motion: Result<Motion> = match self {
-            Oracle::Dense { d, steps } => {
-                let q = sys.weighted_q(lambda);
-                let g = sys.weighted_g(lambda);
-                let sched = solve_lq(
-                    &sys.a,
-                    &sys.b,
-                    &q,
-                    &sys.r,
-                    horizon,
-                    &g,
-                    d.clone(),
-                    Some(*steps),
-                )?;
-                sched.motion(x0)
-            }
-            Oracle::Structured { st, panels, d } => {
-                let sw = st.solve(lambda, panels, d, false)?;
-                sw.motion(st, x0, panels, d)
-            }
-        };
-        let motion = match motion {
-            Ok(m) => Some(m),
-            // The Riccati solve succeeded but the state left the float range: an iterate with
-            // infinite costs (a valid, useless upper bound), not a failed design.
-            Err(Error::Design { .. }) => None,
-            Err(e) => return Err(e),
-        };
-        let costs_s: Vec<f64> = match &motion {
-            Some(mo) => sys
-                .plants
-                .iter()
-                .enumerate()
-                .map(|(a, p)| {
-                    let h = mo.cost(sys.x_offsets[a], &p.q, &p.g, &sys.r);
-                    if h.is_nan() {
-                        f64::INFINITY // ∞·0 in an overflowing quadratic form
-                    } else {
-                        h
-                    }
-                })
-                .collect(),
-            None => vec![f64::INFINITY; sys.n_plants()],
-        };
-        Ok(Column {
-            lambda: lambda.to_vec(),
-            // In two factors: unscale² alone may overflow where h·unscale² does not, and
-            // 0·∞ would be NaN.
-            costs: costs_s.iter().map(|h| h * unscale * unscale).collect(),
-            costs_s,
-            motion,
-        })
-    }
+/// The solve at λ from the *scaled* x0 (the solver's d is scaled alike); `unscale` (the
+/// inverse of the scale) turns the scaled costs back into the problem's, `h·unscale²`.
+fn solve(
+    oracle: &dyn LqSolver,
+    sys: &MultiPlant,
+    lambda: &[f64],
+    x0: &DVector<f64>,
+    horizon: f64,
+    unscale: f64,
+) -> Result<Column> {
+    let motion: Result<Motion> = oracle.motion(sys, lambda, x0, horizon);
+    let motion = match motion {
+        Ok(m) => Some(m),
+        // The Riccati solve succeeded but the state left the float range: an iterate with
+        // infinite costs (a valid, useless upper bound), not a failed design.
+        Err(Error::Design { .. }) => None,
+        Err(e) => return Err(e),
+    };
+    let costs_s: Vec<f64> = match &motion {
+        Some(mo) => sys
+            .plants
+            .iter()
+            .enumerate()
+            .map(|(a, p)| {
+                let h = mo.cost(sys.x_offsets[a], &p.q, &p.g, &sys.r);
+                if h.is_nan() {
+                    f64::INFINITY // ∞·0 in an overflowing quadratic form
+                } else {
+                    h
+                }
+            })
+            .collect(),
+        None => vec![f64::INFINITY; sys.n_plants()],
+    };
+    Ok(Column {
+        lambda: lambda.to_vec(),
+        // In two factors: unscale² alone may overflow where h·unscale² does not, and
+        // 0·∞ would be NaN.
+        costs: costs_s.iter().map(|h| h * unscale * unscale).collect(),
+        costs_s,
+        motion,
+    })
 }
 
 /// The state of the outer search: every solve so far and the bracket.
@@ -335,7 +426,7 @@ impl Search {
         x0: &DVector<f64>,
         horizon: f64,
         unscale: f64,
-        oracle: &Oracle,
+        oracle: &dyn LqSolver,
         max_it: usize,
     ) -> Result<Option<bool>> {
         if !self.cols[self.best].finite() {
@@ -361,7 +452,7 @@ impl Search {
                 let shift = if l[act[0]] > eps { eps } else { -eps };
                 l[act[j + 1]] += shift;
                 l[act[0]] -= shift;
-                let col = oracle.solve(sys, &l, x0, horizon, unscale)?;
+                let col = solve(oracle, sys, &l, x0, horizon, unscale)?;
                 if !col.finite() {
                     return Ok(self.evaluate(col).then_some(true));
                 }
@@ -385,7 +476,7 @@ impl Search {
             if project_simplex(&mut next).is_none() {
                 return Ok(None);
             }
-            let col = oracle.solve(sys, &next, x0, horizon, unscale)?;
+            let col = solve(oracle, sys, &next, x0, horizon, unscale)?;
             if !col.finite() {
                 return Ok(self.evaluate(col).then_some(true));
             }
@@ -715,7 +806,7 @@ pub fn minmax_lq_with(
             format!("must be > 0 (inf: no refinement), got {}", opts.d_tol),
         ));
     }
-    let (fine, oracle) = if structured {
+    let (fine, oracle): (usize, Box<dyn LqSolver>) = if structured {
         use crate::structured::Structure;
         let (fine, panels) = match opts.grid {
             Some(k) => (
@@ -734,11 +825,11 @@ pub fn minmax_lq_with(
         let d = node_input(sys, &panels)?;
         (
             fine,
-            Oracle::Structured {
+            Box::new(StructuredSweep {
                 st: Box::new(Structure::new(sys)),
                 panels,
                 d,
-            },
+            }),
         )
     } else {
         let fine = match opts.grid {
@@ -764,7 +855,7 @@ pub fn minmax_lq_with(
         };
         let steps = (fine / 4).max(50).min(fine);
         let d = grid_input(sys, horizon, steps)?;
-        (fine, Oracle::Dense { d, steps })
+        (fine, Box::new(DenseSweep { d, steps }))
     };
     let mut st = Search {
         cols: Vec::new(),
@@ -788,12 +879,16 @@ pub fn minmax_lq_with(
     };
     let unscale = 1.0 / scale;
     let x0_s = x0 * scale;
-    let oracle = oracle.scaled(scale);
+    let oracle = if scale == 1.0 {
+        oracle
+    } else {
+        oracle.scaled(scale)
+    };
     let mut lambda = vec![1.0 / nplants as f64; nplants];
     let mut converged = false;
     while st.history.len() < opts.max_iterations {
         crate::interrupt::poll_now()?;
-        if st.evaluate(oracle.solve(sys, &lambda, &x0_s, horizon, unscale)?) {
+        if st.evaluate(solve(&*oracle, sys, &lambda, &x0_s, horizon, unscale)?) {
             converged = true;
             break;
         }
@@ -802,7 +897,7 @@ pub fn minmax_lq_with(
         // converges quadratically where the master's duals stall at the solver's precision.
         if st.rel_gap() < 1e-4 && st.history.len() + 2 <= opts.max_iterations {
             if let Some(done) =
-                st.newton(sys, &x0_s, horizon, unscale, &oracle, opts.max_iterations)?
+                st.newton(sys, &x0_s, horizon, unscale, &*oracle, opts.max_iterations)?
             {
                 converged = done;
                 if done {
@@ -865,28 +960,8 @@ pub fn minmax_lq_with(
     // The schedule the loop uses, on the fine grid at λ*.
     let lam_best = cols[bi].lambda.clone();
     let d_fine = grid_input(sys, horizon, fine)?;
-    let (schedule, riccati_residual) = match &oracle {
-        Oracle::Dense { .. } => {
-            let mut sched = solve_lq(
-                &sys.a,
-                &sys.b,
-                &sys.weighted_q(&lam_best),
-                &sys.r,
-                horizon,
-                &sys.weighted_g(&lam_best),
-                d_fine.clone(),
-                Some(fine),
-            )?;
-            sched.residual = sched.compute_residual();
-            crate::interrupt::poll_now()?; // the residual stops early (NaN) once interrupted
-            (sched.gain_table(), sched.residual)
-        }
-        Oracle::Structured { st, panels, d } => {
-            // The search's d was scaled (exactly, by a power of two): the schedule's is not.
-            let sw = st.solve(&lam_best, panels, &scaled_input(d, 1.0 / scale), true)?;
-            (sw.gain_table(horizon, fine), sw.residual)
-        }
-    };
+    let (schedule, riccati_residual) =
+        oracle.schedule(sys, &lam_best, horizon, fine, &d_fine, scale)?;
     let best_col = &cols[bi];
     let d_table = match &d_fine {
         GridInput::Nodes(v) => Table {
@@ -900,10 +975,7 @@ pub fn minmax_lq_with(
         GridInput::Zero => Table::constant(&vec![0.0; n])?,
     };
     // Where d is interpolated linearly: the fine grid (dense), the sweep's panels (structured).
-    let d_error = match &oracle {
-        Oracle::Dense { .. } => d_midpoint_error(sys, horizon, fine)?.0,
-        Oracle::Structured { panels, .. } => d_node_error(sys, panels)?.0,
-    };
+    let d_error = oracle.d_error(sys, horizon, fine)?;
     Ok(MinMaxDesign {
         system: sys.clone(),
         x0: x0.clone(),
