@@ -13,7 +13,11 @@ this package re-exports them and adds pure-Python helpers.
 
 from __future__ import annotations
 
-from . import _oism, examples, studies
+from . import _methods, _oism, examples, montecarlo, studies
+
+# The deprecated module path oism.sweep is loaded first, so that importing it later does not
+# rebind the name oism.sweep (the function) to the module.
+from . import sweep as _sweep_module  # noqa: F401
 from ._errors import (
     AssumptionError,
     CheckpointWarning,
@@ -45,9 +49,12 @@ from ._oism import (
     minmax_lq,
     simulate,
 )
-from .sweep import Ball, RandomSines, SweepResult, replay, sweep
+from .montecarlo import Ball, RandomSines, SweepResult, replay, sweep
 
 __version__: str = _oism.__version__
+
+# plot, to_dataframe and the gains report: Python methods of the extension's classes.
+_methods.attach()
 
 __all__ = [
     "Plant",
@@ -67,6 +74,7 @@ __all__ = [
     "TanhState",
     "examples",
     "studies",
+    "montecarlo",
     "OismError",
     "ShapeError",
     "InvalidValueError",

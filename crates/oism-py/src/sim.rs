@@ -23,47 +23,13 @@ use pyo3::types::{PyDict, PyTuple};
 /// The names of the recorded series, in order.
 const SERIES: [&str; 9] = ["x", "x_hat", "y", "u", "u0", "u1", "s", "u0_true", "gamma"];
 
-/// Most samples (steps) of one run a binding accepts: T/dt above this is refused before the
-/// loop starts (at ~1 µs per sample that is already a quarter of an hour).
-pub const MAX_STEPS: f64 = 1e9;
-/// Most floats a run may record (2^29, 4 GiB): the recorded rows are reserved up front, and an
-/// allocation failure would abort the interpreter, so larger requests are refused first.
-pub const MAX_RECORDED_VALUES: f64 = (1u64 << 29) as f64;
-/// Most sines per run of a sweep.
-pub const MAX_SINES: i64 = 10_000;
+pub use oism_design::limits::{MAX_RECORDED_VALUES, MAX_STEPS};
+/// Most sines per run of a sweep (`oism_design::limits::MAX_SINES`).
+pub const MAX_SINES: i64 = oism_design::limits::MAX_SINES as i64;
 
-/// Checks the length of a run before it starts: `T/dt` samples at most [`MAX_STEPS`], and (if
-/// it records, every `record_every`-th sample of the `width` recorded floats per sample) at
-/// most [`MAX_RECORDED_VALUES`] recorded floats.
+/// Checks the length of a run before it starts (`oism_design::limits::check_run`).
 fn check_run_size(horizon: f64, dt: f64, record_every: Option<usize>, width: usize) -> Result<()> {
-    if !(horizon.is_finite() && horizon >= dt) {
-        return Err(Error::value(
-            "T",
-            format!("must be finite and >= dt = {dt} (at least one step), got {horizon}"),
-        ));
-    }
-    let steps = (horizon / dt).round();
-    if steps.is_nan() || steps > MAX_STEPS {
-        return Err(Error::value(
-            "T",
-            format!(
-                "T = {horizon} with dt = {dt} is {steps:.3e} samples (at most {MAX_STEPS:e} per run)"
-            ),
-        ));
-    }
-    if let Some(k) = record_every {
-        let rows = (steps / k as f64).floor() + 2.0;
-        let values = rows * (width as f64 + 1.0);
-        if values > MAX_RECORDED_VALUES {
-            return Err(Error::value(
-                "record_every",
-                format!(
-                    "recording every {k}-th of {steps:.3e} samples would keep {values:.3e} floats (at most {MAX_RECORDED_VALUES:.3e}); raise record_every"
-                ),
-            ));
-        }
-    }
-    Ok(())
+    oism_design::limits::check_run(horizon, dt, record_every, width)
 }
 
 /// Floats recorded per sample: x, x̂ (n̄ each), y (p̄), u, u0, u1, s, u0(x), γ (m each).
@@ -468,57 +434,6 @@ impl PyTrajectory {
             divergence,
         })
     }
-    /// An overview figure of the run: `oism.plots.plot_trajectory(self, system=system)`
-    /// (needs matplotlib). `system` (a `MultiPlant`, optional) splits x by plant.
-    ///
-    /// Parameters
-    /// ----------
-    /// system : MultiPlant, optional
-    ///
-    /// Returns
-    /// -------
-    /// matplotlib.figure.Figure
-    ///
-    /// Raises
-    /// ------
-    /// ImportError
-    ///     If matplotlib cannot be imported.
-    #[pyo3(signature = (system = None))]
-    fn plot<'py>(
-        slf: &Bound<'py, Self>,
-        system: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        let py = slf.py();
-        let kw = PyDict::new(py);
-        kw.set_item("system", system)?;
-        py.import("oism.plots")?
-            .call_method("plot_trajectory", (slf,), Some(&kw))
-    }
-    /// The run as a pandas DataFrame, one row per recorded sample:
-    /// `oism.frames.trajectory_frame(self, system)` (needs pandas, ``pip install '.[pandas]'``).
-    ///
-    /// Parameters
-    /// ----------
-    /// system : MultiPlant, optional
-    ///     Splits x and y by plant (columns ``x1_1``, ...).
-    ///
-    /// Returns
-    /// -------
-    /// pandas.DataFrame
-    ///
-    /// Raises
-    /// ------
-    /// ImportError
-    ///     If pandas is not installed.
-    #[pyo3(signature = (system = None))]
-    fn to_dataframe<'py>(
-        slf: &Bound<'py, Self>,
-        system: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        slf.py()
-            .import("oism.frames")?
-            .call_method1("trajectory_frame", (slf, system))
-    }
 }
 
 fn opt_nonneg(v: Option<f64>, name: &str) -> Result<Option<f64>> {
@@ -628,20 +543,7 @@ pub fn simulate(
         } else {
             vector(x0, "x0")?.as_slice().to_vec()
         };
-        if v.len() != n {
-            return Err(Error::shape(
-                "x0",
-                format!("({n},)"),
-                format!("({},)", v.len()),
-            ));
-        }
-        oism_core::error::check_finite("x0", &v)?;
-        if !oism_core::num::norm(&v).is_finite() {
-            return Err(Error::value(
-                "x0",
-                "its norm overflows (entries too large for floating point)",
-            ));
-        }
+        // Its length, finiteness and norm: the plant simulator's check (PlantSim).
         Ok(v)
     })
     .py_err()?;

@@ -215,14 +215,7 @@ pub fn simulate_with(
     let plant = ctrl.plant();
     let (n, p, m, np) = (plant.n(), plant.p(), plant.m(), plant.n_plants());
     let dt = ctrl.dt();
-    if x0_true.len() != n {
-        return Err(Error::shape(
-            "x0",
-            format!("({n},)"),
-            format!("({},)", x0_true.len()),
-        ));
-    }
-    oism_core::error::check_finite("x0", x0_true)?;
+    // x0 is the plant simulator's (PlantSim::with_plant checks it: one validator per argument).
     gamma.validate(m, n)?;
     let horizon = opts.horizon.unwrap_or(ctrl.config().horizon);
     if !(horizon.is_finite() && horizon >= 0.0) {
@@ -233,6 +226,10 @@ pub fn simulate_with(
     }
     if opts.record_every == 0 {
         return Err(Error::value("record_every", "must be >= 1"));
+    }
+    if horizon >= dt {
+        // x, x̂ (n̄ each), y (p̄), u, u0, u1, s, u0(x), γ (m each) per recorded sample.
+        crate::limits::check_run(horizon, dt, Some(opts.record_every), 2 * n + p + 6 * m)?;
     }
     if !(opts.noise.is_finite() && opts.noise >= 0.0) {
         return Err(Error::value(

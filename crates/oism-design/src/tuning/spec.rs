@@ -12,7 +12,7 @@ use oism_core::{
     Controller, ControllerConfig, Coordinates, Error, Injection, ObserverConfig, PlantBlocks,
     Profile, Result, Switching, Table,
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The bound `q(t) ≥ |γ(t)|` of A2.
 #[derive(Clone, Debug, Serialize)]
@@ -35,6 +35,13 @@ impl Bound {
             }
         }
     }
+    /// The largest q (of a table: its largest entry).
+    pub fn max(&self) -> f64 {
+        match self {
+            Bound::Constant(c) => *c,
+            Bound::Table(t) => t.values.iter().copied().fold(0.0, f64::max),
+        }
+    }
     pub(super) fn validate(&self) -> Result<()> {
         let p = match self {
             Bound::Constant(c) => Profile::Constant(*c),
@@ -45,7 +52,7 @@ impl Bound {
 }
 
 /// How the decaying bound on `|M r(t)|` (r = x − x̃, |r(0)| ≤ r0) is obtained.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum BoundKind {
     /// The paper's eq. (24) with the constants of docs/method.md §3.1: `|M|·κ e^{−ηt} r0`, κ = √cond(P_l),
@@ -58,7 +65,7 @@ pub enum BoundKind {
 }
 
 /// Which output injection the observer uses (see [`oism_core::observer`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum InjectionKind {
     /// [`InjectionKind::FiniteTime`] in sliding-compensated coordinates (every l),
