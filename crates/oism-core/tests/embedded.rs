@@ -6,8 +6,8 @@ use nalgebra::DMatrix;
 use oism_core::embedded::{self, StepError, Tables};
 use oism_core::finite_time::Window;
 use oism_core::{
-    Controller, ControllerConfig, Coordinates, Injection, ObserverConfig, PlantBlocks, Profile,
-    State, Switching, Table,
+    Controller, ControllerConfig, Coordinates, Error, Injection, ObserverConfig, PlantBlocks,
+    Profile, State, Switching, Table,
 };
 use proptest::prelude::*;
 
@@ -191,7 +191,7 @@ fn other_estimators_are_refused_by_name() {
         msg.contains("finite_time") && msg.contains("unit_vector"),
         "{msg}"
     );
-    assert_eq!(e.kind(), "ValueError");
+    assert!(matches!(e, Error::Value { .. }), "{e:?}");
 }
 
 #[test]
@@ -262,7 +262,7 @@ fn validate_names_the_field() {
         got: 5,
     }
     .into();
-    assert_eq!(e.kind(), "ShapeError");
+    assert!(matches!(e, Error::Shape { .. }), "{e:?}");
 }
 
 #[test]

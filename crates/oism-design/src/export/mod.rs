@@ -423,7 +423,8 @@ fn precision_warnings(c: &PrecisionCheck) -> Vec<String> {
     }
     if let (Some(a), Some(b)) = (c.worst_cost_f32, c.worst_cost_f64) {
         let rel = (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
-        if !(rel <= F32_COST_TOLERANCE) {
+        // NaN (a non-finite cost) warns too.
+        if rel.is_nan() || rel > F32_COST_TOLERANCE {
             w.push(format!(
                 "in f32 the worst plant cost is {a:.6e}, {rel:.2e} relative from f64's {b:.6e} (over {F32_COST_TOLERANCE})"
             ));
