@@ -49,6 +49,10 @@ use oism_core::{Error, Result, Table};
 /// `(d0, d1, X d0, X d1)`: the known-input products fused into a pass over X.
 type DProducts<'a> = Option<(&'a [f64], &'a [f64], &'a mut [f64], &'a mut [f64])>;
 
+/// The n̄ from which one Taylor order runs its block rows in parallel (below, the pool's
+/// overhead is comparable with the order's work).
+pub const PARALLEL_MIN_N: usize = 64;
+
 /// Relative size of the last two Taylor terms at which a series is truncated.
 pub const TOL: f64 = 1e-16;
 /// Most Taylor orders per step before the step is halved.
@@ -378,7 +382,7 @@ impl Structure {
             macro_rules! fixed {
                 ($($kk:literal),*) => {
                     match k0 {
-                        $( $kk => return self.order_fixed::<$kk>(x, nxt, kh, wt, k, scale, q_add, w_next, pd, accs), )*
+                        $( $kk => return self.order_split::<$kk>(x, nxt, kh, wt, k, scale, q_add, w_next, pd, accs), )*
                         _ => {}
                     }
                 };
@@ -440,16 +444,206 @@ impl Structure {
         amax
     }
 
+    /// [`Self::order_fixed`] over all block rows: serial for small systems; from
+    /// [`PARALLEL_MIN_N`] on, the rows in chunks of about equal work on rayon's pool, each chunk
+    /// with its own partial `w_next` and d products, summed in chunk order afterwards (so the
+    /// result does not depend on the scheduling).
+    #[allow(clippy::too_many_arguments)]
+    fn order_split<const K: usize>(
+        &self,
+        x: &[f64],
+        nxt: &mut [f64],
+        kh: &[Vec<f64>],
+        wt: &[Vec<f64>],
+        k: usize,
+        scale: f64,
+        q_add: Option<&[f64]>,
+        w_next: &mut [f64],
+        mut pd: DProducts<'_>,
+        accs: &mut [(f64, &mut [f64])],
+    ) -> f64 {
+        let np = self.np;
+        let threads = rayon::current_num_threads();
+        if self.n < PARALLEL_MIN_N || threads < 2 {
+            return self.order_fixed::<K>(
+                ((0, np), 0),
+                x,
+                nxt,
+                kh,
+                wt,
+                k,
+                scale,
+                q_add,
+                w_next,
+                pd,
+                accs,
+            );
+        }
+        // Row a holds np − a blocks: cut where the running count passes each chunk's share.
+        let chunks = (2 * threads).min(np);
+        let total = np * (np + 1) / 2;
+        let mut cuts = vec![0usize];
+        let mut run = 0;
+        for a in 0..np {
+            run += np - a;
+            if run * chunks >= total * cuts.len() && a + 1 < np {
+                cuts.push(a + 1);
+            }
+        }
+        cuts.push(np);
+        cuts.dedup();
+        // Disjoint pieces of nxt and of every accumulator, one per chunk.
+        let starts: Vec<usize> = cuts[..cuts.len() - 1]
+            .iter()
+            .map(|&a| self.boff[a * np + a])
+            .collect();
+        let mut nxt_parts = Vec::with_capacity(starts.len());
+        let mut rest = &mut nxt[..];
+        let mut acc_parts: Vec<Vec<(f64, &mut [f64])>> = (0..starts.len())
+            .map(|_| Vec::with_capacity(accs.len()))
+            .collect();
+        for i in 0..starts.len() {
+            let end = starts.get(i + 1).copied().unwrap_or(self.len);
+            let (head, tail) = rest.split_at_mut(end - starts[i]);
+            nxt_parts.push(head);
+            rest = tail;
+        }
+        for (coef, acc) in accs.iter_mut() {
+            let mut rest = &mut acc[..];
+            for (i, part) in acc_parts.iter_mut().enumerate() {
+                let end = starts.get(i + 1).copied().unwrap_or(self.len);
+                let (head, tail) = rest.split_at_mut(end - starts[i]);
+                part.push((*coef, head));
+                rest = tail;
+            }
+        }
+        let (n, m) = (self.n, self.m);
+        let has_d = pd.is_some();
+        let d = pd.as_ref().map(|(d0, d1, _, _)| (*d0, *d1));
+        use rayon::prelude::*;
+        let results: Vec<(f64, Vec<f64>, Vec<f64>, Vec<f64>)> = nxt_parts
+            .into_par_iter()
+            .zip(acc_parts.into_par_iter())
+            .enumerate()
+            .map(|(i, (nxt_i, mut acc_i))| {
+                let mut w = vec![0.0; n * m];
+                let (mut p0, mut p1) = if has_d {
+                    (vec![0.0; n], vec![0.0; n])
+                } else {
+                    (vec![], vec![])
+                };
+                let pdi = d.map(|(d0, d1)| (d0, d1, &mut p0[..], &mut p1[..]));
+                let amax = self.order_fixed::<K>(
+                    ((cuts[i], cuts[i + 1]), starts[i]),
+                    x,
+                    nxt_i,
+                    kh,
+                    wt,
+                    k,
+                    scale,
+                    q_add,
+                    &mut w,
+                    pdi,
+                    &mut acc_i,
+                );
+                (amax, w, p0, p1)
+            })
+            .collect();
+        w_next.iter_mut().for_each(|v| *v = 0.0);
+        if let Some((_, _, p0, p1)) = pd.as_mut() {
+            p0.iter_mut().for_each(|v| *v = 0.0);
+            p1.iter_mut().for_each(|v| *v = 0.0);
+        }
+        let mut amax = 0.0f64;
+        for (a, w, q0, q1) in results {
+            amax = amax.max(a);
+            w_next.iter_mut().zip(&w).for_each(|(o, v)| *o += v);
+            if let Some((_, _, p0, p1)) = pd.as_mut() {
+                p0.iter_mut().zip(&q0).for_each(|(o, v)| *o += v);
+                p1.iter_mut().zip(&q1).for_each(|(o, v)| *o += v);
+            }
+        }
+        amax
+    }
+
     /// The common plant size, if all plants have the same.
     fn uniform_size(&self) -> Option<usize> {
         let k = self.sizes[0];
         self.sizes.iter().all(|&s| s == k).then_some(k)
     }
 
-    /// [`Self::order`] for plants all of size `K`.
+    /// [`Self::order`] for plants all of size `K`: the same code compiled for AVX2 where the CPU
+    /// has it (wider vectors for the K-wide rows; no FMA contraction, so the same rounding).
     #[allow(clippy::too_many_arguments)]
     fn order_fixed<const K: usize>(
         &self,
+        part: ((usize, usize), usize),
+        x: &[f64],
+        nxt: &mut [f64],
+        kh: &[Vec<f64>],
+        wt: &[Vec<f64>],
+        k: usize,
+        scale: f64,
+        q_add: Option<&[f64]>,
+        w_next: &mut [f64],
+        pd: DProducts<'_>,
+        accs: &mut [(f64, &mut [f64])],
+    ) -> f64 {
+        // The closure is inlined into pulp's target-feature entry points.
+        struct Op<'s, 'a, 'b, const K: usize> {
+            st: &'s Structure,
+            part: ((usize, usize), usize),
+            x: &'a [f64],
+            nxt: &'a mut [f64],
+            kh: &'a [Vec<f64>],
+            wt: &'a [Vec<f64>],
+            k: usize,
+            scale: f64,
+            q_add: Option<&'a [f64]>,
+            w_next: &'a mut [f64],
+            pd: DProducts<'a>,
+            accs: &'a mut [(f64, &'b mut [f64])],
+        }
+        impl<const K: usize> pulp::WithSimd for Op<'_, '_, '_, K> {
+            type Output = f64;
+            #[inline(always)]
+            fn with_simd<S: pulp::Simd>(self, _: S) -> f64 {
+                self.st.order_fixed_body::<K>(
+                    self.part,
+                    self.x,
+                    self.nxt,
+                    self.kh,
+                    self.wt,
+                    self.k,
+                    self.scale,
+                    self.q_add,
+                    self.w_next,
+                    self.pd,
+                    self.accs,
+                )
+            }
+        }
+        pulp::Arch::new().dispatch(Op::<K> {
+            st: self,
+            part,
+            x,
+            nxt,
+            kh,
+            wt,
+            k,
+            scale,
+            q_add,
+            w_next,
+            pd,
+            accs,
+        })
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn order_fixed_body<const K: usize>(
+        &self,
+        (rows, base): ((usize, usize), usize),
         x: &[f64],
         nxt: &mut [f64],
         kh: &[Vec<f64>],
@@ -464,7 +658,7 @@ impl Structure {
         let (np, n, m) = (self.np, self.n, self.m);
         let mut amax = 0.0f64;
         let arr = |v: &[f64]| -> [f64; K] { v.try_into().expect("block shape") };
-        for a in 0..np {
+        for a in rows.0..rows.1 {
             let ra = a * K;
             let aa: &[[f64; K]; K] = self.a[a]
                 .as_chunks::<K>()
@@ -531,14 +725,14 @@ impl Structure {
                         amax = amax.max(acc[r][c].abs());
                     }
                 }
-                let out: &mut [[f64; K]; K] = nxt[o..o + K * K]
+                let out: &mut [[f64; K]; K] = nxt[o - base..o - base + K * K]
                     .as_chunks_mut::<K>()
                     .0
                     .try_into()
                     .expect("block shape");
                 *out = acc;
                 for (coef, accv) in accs.iter_mut() {
-                    let av: &mut [[f64; K]; K] = accv[o..o + K * K]
+                    let av: &mut [[f64; K]; K] = accv[o - base..o - base + K * K]
                         .as_chunks_mut::<K>()
                         .0
                         .try_into()

@@ -4,7 +4,7 @@
 //! eq. (24)); `r_0 = √N μ + |x̃(0)|`; and the envelope **b(t)** `≥ |x − x̃(t)|`, with the bounds
 //! `b_M(t) ≥ sup_{s ≥ t} |M r(s)|` for every M the other gains need (GCA, CÃ^k, CÃ^kÂ,
 //! CÂ^{l+1}, I), tabulated on the grid of [`super::Grid`].
-use super::solvers::{care, lyap, norm2, norm2_upper};
+use super::solvers::{care, lyap, norm2, norm2_lanczos, norm2_upper};
 use super::spec::{Bound, BoundKind, ControllerSpec};
 use crate::model::MultiPlant;
 use nalgebra::DMatrix;
@@ -212,18 +212,55 @@ fn envelope(
         .iter()
         .map(|m| n >= 64 && m.is_square() && m.nrows() == n && *m == DMatrix::identity(n, n))
         .collect();
-    for j in 0..=ng {
-        if crate::interrupt::poll().is_err() {
-            break; // the caller's next poll reports the interrupt
+    if n >= 64 {
+        // Large n̄: ‖M E‖₂ by Lanczos warm-started from the previous grid point's vector (an SVD
+        // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
+        // parallel with the next power E_{j+1} (they do not depend on it).
+        use rayon::prelude::*;
+        let mut starts: Vec<Option<nalgebra::DVector<f64>>> = vec![None; mats.len()];
+        for j in 0..=ng {
+            if crate::interrupt::poll().is_err() {
+                break; // the caller's next poll reports the interrupt
+            }
+            let (next, col) = rayon::join(
+                || (j < ng).then(|| &e * &step),
+                || {
+                    mats.par_iter()
+                        .zip(starts.par_iter_mut())
+                        .zip(identity.par_iter())
+                        .map(|((m, st), &id)| {
+                            if id {
+                                norm2_upper(&e)
+                            } else if m.nrows() == 1 {
+                                crate::linalg::safe_norm(&(m * &e))
+                            } else {
+                                norm2_lanczos(&(m * &e), st)
+                            }
+                        })
+                        .collect::<Vec<f64>>()
+                },
+            );
+            for (k, v) in col.into_iter().enumerate() {
+                norms[k][j] = v;
+            }
+            if let Some(next) = next {
+                e = next;
+            }
         }
-        for (k, m) in mats.iter().enumerate() {
-            norms[k][j] = if identity[k] {
-                norm2_upper(&e)
-            } else {
-                norm2(&(m * &e))
-            };
+    } else {
+        for j in 0..=ng {
+            if crate::interrupt::poll().is_err() {
+                break; // the caller's next poll reports the interrupt
+            }
+            for (k, m) in mats.iter().enumerate() {
+                norms[k][j] = if identity[k] {
+                    norm2_upper(&e)
+                } else {
+                    norm2(&(m * &e))
+                };
+            }
+            e = &e * &step;
         }
-        e = &e * &step;
     }
     norms
         .into_iter()

@@ -221,6 +221,88 @@ pub(super) fn norm2_upper(m: &DMatrix<f64>) -> f64 {
     (n1 * ni).sqrt()
 }
 
+/// ‖X‖₂ by Lanczos on the smaller Gram matrix (`X X'` or `X'X`, applied as two products with X,
+/// never formed), with full reorthogonalisation, stopped when the Ritz residual is below
+/// `1e-13 θ` (so the eigenvalue is within that of an eigenvalue of the Gram matrix, and in
+/// practice within rounding: the error is the residual squared over the gap). `start` is the
+/// previous call's top Ritz vector (a warm start along a smooth family of matrices) and is
+/// updated. The dense SVD where Lanczos does not converge or the entries are not finite.
+pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) -> f64 {
+    let (r, c) = x.shape();
+    let dim = r.min(c);
+    if dim == 0 {
+        return 0.0;
+    }
+    if !crate::linalg::all_finite(x) {
+        return norm2(x);
+    }
+    let wide = r <= c; // the Gram in R^r: X (X' v)
+    let mut tmp = DVector::<f64>::zeros(if wide { c } else { r });
+    let mut apply = |v: &DVector<f64>, out: &mut DVector<f64>| {
+        if wide {
+            tmp.gemv_tr(1.0, x, v, 0.0);
+            out.gemv(1.0, x, &tmp, 0.0);
+        } else {
+            tmp.gemv(1.0, x, v, 0.0);
+            out.gemv_tr(1.0, x, &tmp, 0.0);
+        }
+    };
+    let mut q0 = match start.take() {
+        Some(v) if v.len() == dim && v.norm() > 0.0 => v,
+        // A deterministic start with no special direction.
+        _ => DVector::from_fn(dim, |i, _| 1.0 + 0.1 * ((i * 37 % 11) as f64)),
+    };
+    q0 /= q0.norm();
+    let mut basis: Vec<DVector<f64>> = vec![q0];
+    let (mut alpha, mut beta) = (Vec::<f64>::new(), Vec::<f64>::new());
+    let mut w = DVector::<f64>::zeros(dim);
+    for j in 0..dim {
+        apply(&basis[j], &mut w);
+        let a = basis[j].dot(&w);
+        alpha.push(a);
+        // Full reorthogonalisation (twice is enough): also removes α q_j and β q_{j−1}.
+        for _ in 0..2 {
+            for q in &basis {
+                let h = q.dot(&w);
+                w.axpy(-h, q, 1.0);
+            }
+        }
+        let b = w.norm();
+        // The top Ritz pair of the tridiagonal T_j.
+        let k = alpha.len();
+        let t = DMatrix::from_fn(k, k, |i, l| {
+            if i == l {
+                alpha[i]
+            } else if i + 1 == l || l + 1 == i {
+                beta[i.min(l)]
+            } else {
+                0.0
+            }
+        });
+        let eig = nalgebra::SymmetricEigen::new(t);
+        let top = eig.eigenvalues.imax();
+        let theta = eig.eigenvalues[top];
+        let resid = b * eig.eigenvectors[(k - 1, top)].abs();
+        if theta > 0.0 && (resid <= 1e-13 * theta || b <= 1e-15 * theta || k == dim) {
+            let mut y = DVector::<f64>::zeros(dim);
+            for (i, q) in basis.iter().enumerate() {
+                y.axpy(eig.eigenvectors[(i, top)], q, 1.0);
+            }
+            *start = Some(y);
+            return theta.sqrt();
+        }
+        if theta <= 0.0 && b == 0.0 {
+            return 0.0; // X = 0 along the whole Krylov space from a generic start
+        }
+        if k == dim || !(b.is_finite() && b > 0.0) {
+            break;
+        }
+        beta.push(b);
+        basis.push(&w / b);
+    }
+    norm2(x)
+}
+
 /// σ_min/σ_max over the min(rows, cols) singular values (0 for a zero or empty matrix).
 pub(super) fn conditioning(m: &DMatrix<f64>) -> f64 {
     let sv = crate::linalg::singular_values(m);
