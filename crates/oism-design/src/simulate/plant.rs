@@ -54,9 +54,19 @@ pub struct PlantSim {
     c: Vec<Vec<f64>>,
     /// `Δ d` for a constant d (None: d is time-varying).
     del_d: Option<Vec<f64>>,
+    /// The fused layout for small plants (all n_a ≤ [`FUSED_MAX`]) and a constant d: per plant,
+    /// the rows `[Φ_i | Γ_i | (Δ d)_i]` (n_a + m + 1 numbers each), then C_a row-major, one
+    /// contiguous run; empty otherwise (the block-by-block path).
+    fused: Vec<f64>,
+    /// y = C x of the current x, kept up to date by the fused path.
+    y: Vec<f64>,
+    m: usize,
     x: Vec<f64>,
     xn: Vec<f64>,
 }
+
+/// The largest plant the fused per-sample kernel takes (fixed-size rows up to it; m ≤ 3).
+pub const FUSED_MAX: usize = 6;
 
 impl PlantSim {
     /// The discretised plants of a controller at its sample time, from the true `x0` (n̄).
@@ -110,12 +120,34 @@ impl PlantSim {
             del,
             c,
             del_d: None,
+            fused: vec![],
+            y: vec![0.0; plant.p()],
+            m: plant.m(),
             x: x0.to_vec(),
             xn: vec![0.0; n],
         };
         if dt.rows() == 1 {
             let mut dd = vec![0.0; n];
             sim.apply_delta(&dt.values, &mut dd);
+            let sizes_ok =
+                sim.m <= 3 && (0..sim.phi.len()).all(|a| sim.xo[a + 1] - sim.xo[a] <= FUSED_MAX);
+            if sizes_ok {
+                // One pass over memory per sample: Φ, Γ, Δd and C of each plant side by side.
+                let m = sim.m;
+                for (a, b) in plant.blocks().iter().enumerate() {
+                    let (o, na) = (sim.xo[a], sim.xo[a + 1] - sim.xo[a]);
+                    let ds = discretise(&b.a, &b.b, ctrl.dt());
+                    for i in 0..na {
+                        sim.fused.extend((0..na).map(|j| ds.phi[(i, j)]));
+                        sim.fused.extend((0..m).map(|k| ds.gamma_u[(i, k)]));
+                        sim.fused.push(dd[o + i]);
+                    }
+                    sim.fused.extend_from_slice(&sim.c[a]);
+                }
+                let mut y = vec![0.0; plant.p()];
+                sim.output_blocks(&mut y);
+                sim.y = y;
+            }
             sim.del_d = Some(dd);
         }
         Ok(sim)
@@ -138,6 +170,14 @@ impl PlantSim {
     /// `y = C x` (p̄).
     #[inline]
     pub fn output(&self, y: &mut [f64]) {
+        if self.fused.is_empty() {
+            self.output_blocks(y);
+        } else {
+            y.copy_from_slice(&self.y);
+        }
+    }
+
+    fn output_blocks(&self, y: &mut [f64]) {
         for (a, c) in self.c.iter().enumerate() {
             let (o, na) = (self.xo[a], self.xo[a + 1] - self.xo[a]);
             let (oy, pa) = (self.yo[a], self.yo[a + 1] - self.yo[a]);
@@ -150,6 +190,9 @@ impl PlantSim {
     #[inline]
     pub fn advance(&mut self, ug: &[f64], d: &[f64]) {
         use oism_core::num::{block_mv, mat_vec_acc};
+        if !self.fused.is_empty() {
+            return self.advance_fused(ug);
+        }
         debug_assert_eq!(
             ug.len(),
             self.gam.first().map_or(0, |g| g.len() / self.xo[1])
@@ -167,6 +210,76 @@ impl PlantSim {
         std::mem::swap(&mut self.x, &mut self.xn);
         debug_assert_eq!(self.x.len(), self.n);
     }
+}
+
+impl PlantSim {
+    /// [`Self::advance`] on the fused layout, with `y = C x` of the new state: the same
+    /// operations in the same order as the block-by-block path (`Φ_i x` from 0, then
+    /// `+ Γ_ik (u + γ)_k` by k, then `+ (Δ d)_i`; `C_a x_a` from 0), so the same numbers.
+    fn advance_fused(&mut self, ug: &[f64]) {
+        match self.m {
+            1 => self.advance_fused_m::<1>(ug),
+            2 => self.advance_fused_m::<2>(ug),
+            _ => self.advance_fused_m::<3>(ug),
+        }
+    }
+
+    #[inline(always)]
+    fn advance_fused_m<const M: usize>(&mut self, ug: &[f64]) {
+        let ug: &[f64; M] = ug.try_into().expect("m inputs");
+        let mut off = 0;
+        for a in 0..self.xo.len() - 1 {
+            let (o, e) = (self.xo[a], self.xo[a + 1]);
+            let (oy, ey) = (self.yo[a], self.yo[a + 1]);
+            let (fused, x, y) = (&self.fused[off..], &mut self.x[o..e], &mut self.y[oy..ey]);
+            off += match e - o {
+                1 => fused_block::<1, M>(fused, x, y, ug),
+                2 => fused_block::<2, M>(fused, x, y, ug),
+                3 => fused_block::<3, M>(fused, x, y, ug),
+                4 => fused_block::<4, M>(fused, x, y, ug),
+                5 => fused_block::<5, M>(fused, x, y, ug),
+                _ => fused_block::<6, M>(fused, x, y, ug),
+            };
+        }
+    }
+}
+
+/// One plant of [`PlantSim::advance_fused`]: `rows` starts with its n_a rows
+/// `[Φ_i | Γ_i | (Δ d)_i]` and C_a; returns the numbers used.
+#[inline(always)]
+fn fused_block<const NA: usize, const M: usize>(
+    rows: &[f64],
+    x: &mut [f64],
+    y: &mut [f64],
+    ug: &[f64; M],
+) -> usize {
+    let w = NA + M + 1;
+    let xa: [f64; NA] = (&*x).try_into().expect("block");
+    let mut xn = [0.0f64; NA];
+    for (i, xi) in xn.iter_mut().enumerate() {
+        let r = &rows[i * w..(i + 1) * w];
+        let (phi, rest) = r.split_first_chunk::<NA>().expect("row");
+        let (gam, dd) = rest.split_first_chunk::<M>().expect("row");
+        let mut s = 0.0;
+        for j in 0..NA {
+            s += phi[j] * xa[j];
+        }
+        for k in 0..M {
+            s += gam[k] * ug[k];
+        }
+        *xi = s + dd[0];
+    }
+    x.copy_from_slice(&xn);
+    let pa = y.len();
+    let c = &rows[NA * w..NA * w + pa * NA];
+    for (yi, cr) in y.iter_mut().zip(c.as_chunks::<NA>().0) {
+        let mut s = 0.0;
+        for j in 0..NA {
+            s += cr[j] * xn[j];
+        }
+        *yi = s;
+    }
+    NA * w + pa * NA
 }
 
 #[inline(always)]
