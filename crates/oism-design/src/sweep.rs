@@ -172,6 +172,41 @@ fn unit(rng: &mut SplitMix64, n: usize) -> Vec<f64> {
     }
 }
 
+/// One run's metrics only ([`SimOptions::metrics_only`], nothing recorded but the ends): the
+/// same [`RunMetrics`] as [`run`], at the cost a sweep needs.
+fn run_metrics(
+    ctrl: &Controller,
+    weights: &CostWeights,
+    spec: &SweepSpec,
+    run_id: u64,
+) -> Result<RunMetrics> {
+    let plant = ctrl.plant();
+    let (x0, gamma) = scenario(spec, plant.x_offsets(), plant.m(), run_id);
+    let opts = SimOptions {
+        horizon: spec.horizon,
+        record_every: usize::MAX,
+        costs: Some(weights.clone()),
+        settle_time: spec.settle_time,
+        metrics_only: true,
+        ..Default::default()
+    };
+    let traj = simulate_with(ctrl, &x0, &gamma, &opts)?;
+    Ok(metrics_of(spec, run_id, &traj))
+}
+
+fn metrics_of(spec: &SweepSpec, run_id: u64, traj: &Trajectory) -> RunMetrics {
+    let s = &traj.summary;
+    RunMetrics {
+        run_id,
+        seed: run_seed(spec.seed, run_id),
+        max_abs_s: s.max_abs_s,
+        settled_error: s.settled_error,
+        worst_cost: s.worst_cost.unwrap_or(f64::NAN),
+        costs: s.costs.clone().unwrap_or_default(),
+        diverged: traj.diverged.is_some(),
+    }
+}
+
 /// One run, with its full trajectory (recorded every `record_every` samples).
 pub fn run(
     ctrl: &Controller,
@@ -206,22 +241,12 @@ pub fn run_with(
         ..Default::default()
     };
     let traj = simulate_with(ctrl, &x0, &gamma, &opts)?;
-    let s = &traj.summary;
-    let costs = s.costs.clone().unwrap_or_default();
-    let metrics = RunMetrics {
-        run_id,
-        seed: run_seed(spec.seed, run_id),
-        max_abs_s: s.max_abs_s,
-        settled_error: s.settled_error,
-        worst_cost: s.worst_cost.unwrap_or(f64::NAN),
-        costs,
-        diverged: traj.diverged.is_some(),
-    };
-    Ok((metrics, traj))
+    Ok((metrics_of(spec, run_id, &traj), traj))
 }
 
 /// The metrics of the runs `run_ids`, in that order, computed in parallel on rayon's pool.
-/// Only a decimated trajectory is kept per run (every 1000th sample) and then dropped.
+/// Nothing is recorded and no check is evaluated ([`SimOptions::metrics_only`]): the metrics
+/// are those of [`run`].
 pub fn sweep(
     ctrl: &Controller,
     weights: &CostWeights,
@@ -233,7 +258,7 @@ pub fn sweep(
     crate::interrupt::parallel(|w| {
         run_ids
             .par_iter()
-            .map(|&id| w.run(|| run(ctrl, weights, spec, id, 1000).map(|(m, _)| m)))
+            .map(|&id| w.run(|| run_metrics(ctrl, weights, spec, id)))
             .collect()
     })
 }

@@ -692,6 +692,7 @@ pub fn simulate(
                 x0: c.x0.clone(),
             }),
             true_plant: None,
+            metrics_only: false,
         })
     })
     .py_err()?;

@@ -86,6 +86,12 @@ pub struct SimOptions {
     pub promise: Option<Promise>,
     /// The true plants, when they differ from the controller's model (model error studies).
     pub true_plant: Option<oism_core::StackedPlant>,
+    /// Compute only what a sweep reports (max |s|, the settled error, the costs, divergence):
+    /// skips the per-sample work that only feeds the checks and the other figures — u0 at the
+    /// true state on every settled sample (`settled_u0_gap`, 0 here), the per-plant settled
+    /// errors, |x − x̂|/2b(t) and the sliding margin (left at their initial values) — and leaves
+    /// [`Summary::checks`] empty. The reported figures are the same as without it.
+    pub metrics_only: bool,
 }
 
 impl Default for SimOptions {
@@ -102,6 +108,7 @@ impl Default for SimOptions {
             noise_seed: 0,
             promise: None,
             true_plant: None,
+            metrics_only: false,
         }
     }
 }
@@ -339,6 +346,7 @@ pub fn simulate_with(
     let limit = ctrl.config().divergence_limit;
     let mut err = vec![0.0; n];
 
+    let mut next_record = 0usize;
     for j in 0..=steps {
         crate::interrupt::poll()?;
         let t = j as f64 * dt;
@@ -374,9 +382,14 @@ pub fn simulate_with(
             return Err(e);
         }
         gamma.eval(t, x, &mut g)?;
-        let record = j % opts.record_every == 0 || j == steps;
+        // A countdown instead of j % record_every (a division per sample).
+        let record = j == next_record || j == steps;
+        if j == next_record {
+            next_record = next_record.saturating_add(opts.record_every);
+        }
         let settled = t >= settle_time;
-        if record || settled {
+        let lean = opts.metrics_only;
+        if record || (settled && !lean) {
             ctrl.lq_control(t, x, &mut row, &mut u0x);
         }
         // Summary over every sample.
@@ -395,7 +408,7 @@ pub fn simulate_with(
             converged_error = converged_error.max(en);
         }
         // b(t) ≥ min b: the table is read only when the sample could set a new maximum.
-        if let (Some(b), Some(mb)) = (&bound, max_err_b.as_mut()) {
+        if let (Some(b), Some(mb), false) = (&bound, max_err_b.as_mut(), lean) {
             if en.is_nan() || en > *mb * 2.0 * b_min {
                 *mb = mb.max(en / (2.0 * b.eval(t)));
             }
@@ -405,11 +418,13 @@ pub fn simulate_with(
         // |GCA e| ≤ ‖GCA‖_F |e|: the product only when the sample could set a new minimum.
         let slack = st.beta() - gn;
         let lower = slack - gca_f * en;
-        if lower.is_nan() || lower < min_margin {
+        if !lean && (lower.is_nan() || lower < min_margin) {
             oism_core::num::mat_vec(&gca_rm, &err, &mut gerr);
             min_margin = min_margin.min(slack - oism_core::num::norm(&gerr));
         }
-        if settled {
+        if settled && lean {
+            sm.settled_error = sm.settled_error.max(en);
+        } else if settled {
             sm.settled_error = sm.settled_error.max(en);
             let gap: f64 = st
                 .u0()
@@ -534,7 +549,9 @@ pub fn simulate_with(
     sm.min_sliding_margin = min_margin;
     sm.max_gamma = max_gamma;
     sm.fallback_time = st.observer().fallback_sample().map(|k| k as f64 * dt);
-    sm.checks = checks(ctrl, &sm, opts, x0_true, horizon, tr.diverged.is_some());
+    if !opts.metrics_only {
+        sm.checks = checks(ctrl, &sm, opts, x0_true, horizon, tr.diverged.is_some());
+    }
     tr.summary = sm;
     Ok(tr)
 }
