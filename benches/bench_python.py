@@ -8,6 +8,14 @@ numpy run — it is the slow one), and the ratio printed. The trajectories must 
 for bit (the switching makes that meaningless), but in the invariants and bounds of docs/method.md §5 —
 s(0) = 0 exactly, max |s| of order β·dt, the settled estimation error — and within a tolerance
 of each other. Exits non-zero if a check fails. Target (issue 5): ratio ≥ 100.
+
+External anchor (issue 14): opensmc 2.0.0 (PyPI, ``pip install 'oism[bench]'`` or
+``pip install opensmc==2.0.0``), measured in the same run on its own example — a classical
+sliding-mode controller (linear surface c = 10, constant-rate reaching k = 10) on its 2-state
+double integrator, its fixed-step ``Simulator`` at the same dt and T, Euler and RK4. It cannot
+express the multi-plant loop (one plant, full state, no observer, no min-max gains): the rates
+compare simulators of a sliding-mode loop, not the same problem. Skipped with a message when
+opensmc is not installed.
 """
 
 from __future__ import annotations
@@ -24,6 +32,26 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from numpy_loop import simulate_numpy  # noqa: E402
 
 import oism  # noqa: E402
+
+
+def opensmc_anchor(dt: float, T: float) -> dict[str, float] | None:
+    """Samples/s of opensmc's own double-integrator example (Euler, RK4), or None if absent."""
+    try:
+        from opensmc.controllers import ClassicalSMC
+        from opensmc.plants import DoubleIntegrator
+        from opensmc.reaching import ConstantRate
+        from opensmc.simulator import Simulator
+        from opensmc.surfaces import LinearSurface
+    except ImportError:
+        return None
+    rates = {}
+    for method in ("euler", "rk4"):
+        ctrl = ClassicalSMC(surface=LinearSurface(c=10.0), reaching=ConstantRate(k=10.0))
+        sim = Simulator(dt=dt, T=T, method=method)
+        t0 = time.perf_counter()
+        res = sim.run(ctrl, DoubleIntegrator(), ref_fn=lambda t: np.array([1.0, 0.0]), x0=np.zeros(2))
+        rates[method] = len(res["t"]) / (time.perf_counter() - t0)
+    return rates
 
 
 def main() -> int:
@@ -50,12 +78,26 @@ def main() -> int:
             ctrl, x0, gamma=oism.Sine(1.0, 1.0), T=args.T, record_every=args.record_every
         )
         best = min(best, time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    ref = simulate_numpy(cfg, x0, gamma=(1.0, 1.0, 0.0), T=args.T, record_every=args.record_every)
-    t_np = time.perf_counter() - t0
-    ratio = t_np / best
     print(f"samples            {steps} (recorded every {args.record_every})")
     print(f"oism.simulate      {best * 1e3:9.2f} ms  ({steps / best / 1e6:.2f} M samples/s)")
+    anchor = opensmc_anchor(args.dt, args.T)
+    if anchor is None:
+        print("opensmc            not installed (pip install opensmc==2.0.0): external anchor skipped")
+    else:
+        for method, rate in anchor.items():
+            print(
+                f"opensmc 2.0.0 {method:5s} {rate / 1e3:9.1f} k samples/s (2-state double integrator, "
+                f"its own example); oism is {steps / best / rate:.0f}x on the 9-state 3-plant loop"
+            )
+        print("  (opensmc cannot express the multi-plant loop: one plant, full state, no observer)")
+    t0 = time.perf_counter()
+    try:
+        ref = simulate_numpy(cfg, x0, gamma=(1.0, 1.0, 0.0), T=args.T, record_every=args.record_every)
+    except NotImplementedError as e:
+        print(f"numpy loop         not run: {e}")
+        return 0
+    t_np = time.perf_counter() - t0
+    ratio = t_np / best
     print(f"numpy loop         {t_np * 1e3:9.2f} ms  ({steps / t_np / 1e3:.1f} k samples/s)")
     print(f"ratio              {ratio:9.1f}x  (target >= 100x)")
 
