@@ -129,8 +129,14 @@ impl Series {
             data: Vec::with_capacity(width * rows),
         }
     }
+    #[inline]
     fn push(&mut self, row: &[f64]) {
-        self.data.extend_from_slice(row);
+        // Most series are one number wide (m = 1): a push, not a call to memcpy.
+        if let [v] = row {
+            self.data.push(*v);
+        } else {
+            self.data.extend_from_slice(row);
+        }
     }
     /// Rows.
     pub fn rows(&self) -> usize {
