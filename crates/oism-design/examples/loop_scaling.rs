@@ -8,6 +8,25 @@ use oism_design::testing::random_system;
 use oism_design::{minmax_lq, simulate, Bound, ControllerSpec, Gamma, MinMaxOptions};
 use std::time::Instant;
 
+/// CPU seconds of this process, all threads (Linux `/proc/self/stat`; NaN elsewhere): with
+/// the wall times, how much of the machine a phase got on a shared host.
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok());
+    match (ticks(11), ticks(12)) {
+        (Some(u), Some(s)) => (u + s) / 100.0, // USER_HZ = 100 on Linux
+        _ => f64::NAN,
+    }
+}
+
 fn main() {
     let mut args = std::env::args().skip(1);
     let which = args.next().unwrap_or_else(|| "64".into());
@@ -24,14 +43,17 @@ fn main() {
         (sys, x0)
     };
     let nplants = sys.n_plants();
+    let c0 = cpu_seconds();
     let t = Instant::now();
     let des = minmax_lq(&sys, &x0, 5.0, &MinMaxOptions::default()).unwrap();
     let t_design = t.elapsed();
+    let c1 = cpu_seconds();
     let t = Instant::now();
     let (ctrl, gains) = ControllerSpec::new(Bound::Constant(1.0), 2.0, dt)
         .from_design(&des)
         .unwrap();
     let t_tune = t.elapsed();
+    let c2 = cpu_seconds();
     let t = Instant::now();
     let tr = simulate(
         &ctrl,
@@ -45,12 +67,15 @@ fn main() {
     let t_sim = t.elapsed();
     let samples = tr.summary.steps + 1;
     eprintln!(
-        "N = {nplants} (n̄ = {}, l = {}, {:?}): design {t_design:?}, tuning {t_tune:?}, simulate {t_sim:?} \
+        "N = {nplants} (n̄ = {}, l = {}, {:?}): design {t_design:?} (CPU {:.2} s), tuning {t_tune:?} \
+         (CPU {:.2} s), simulate {t_sim:?} \
          = {:.0} samples/s; schedule {} rows x {} numbers, {} recorded rows; H⁺ product {} \
          multiply-adds ({}); diverged: {}",
         sys.n(),
         gains.observability_index,
         gains.injection,
+        c1 - c0,
+        c2 - c1,
         samples as f64 / t_sim.as_secs_f64(),
         des.schedule.rows(),
         des.schedule.width,
