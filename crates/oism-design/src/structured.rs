@@ -521,7 +521,9 @@ impl Structure {
         let has_d = pd.is_some();
         let d = pd.as_ref().map(|(d0, d1, _, _)| (*d0, *d1));
         use rayon::prelude::*;
-        let results: Vec<(f64, Vec<f64>, Vec<f64>, Vec<f64>)> = nxt_parts
+        // Per chunk: max |nxt|, its partial W B and its two partial d products.
+        type Partial = (f64, Vec<f64>, Vec<f64>, Vec<f64>);
+        let results: Vec<Partial> = nxt_parts
             .into_par_iter()
             .zip(acc_parts.into_par_iter())
             .enumerate()
@@ -1567,5 +1569,52 @@ fn block_lin_fixed<const K: usize>(x: &[f64], aa: &[f64], ab: &[f64], out: &mut 
             }
         }
         out[i] = row;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::minmax::{minmax_lq_with, MinMaxOptions, RiccatiMethod};
+    use crate::testing::random_system;
+    use nalgebra::DVector;
+
+    /// The block rows split over the pool (n̄ ≥ PARALLEL_MIN_N) give the serial sweep's design:
+    /// only the summation order of the `W B` and d products differs.
+    #[test]
+    fn parallel_rows_match_the_serial_sweep() {
+        let (sys, _) = random_system(1, 16, 4, 2, 1, None, -0.5);
+        assert!(sys.n() >= super::PARALLEL_MIN_N);
+        let x0 = DVector::from_fn(sys.n(), |i, _| ((i * 7) % 5) as f64 * 0.2 - 0.4);
+        let opts = MinMaxOptions::default();
+        let run = || minmax_lq_with(&sys, &x0, 2.0, &opts, RiccatiMethod::Structured).unwrap();
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let (par, ser) = (two.install(run), one.install(run));
+        assert!((par.value - ser.value).abs() <= 1e-9 * ser.value.abs());
+        for (a, b) in par.weights.iter().zip(&ser.weights) {
+            assert!((a - b).abs() <= 1e-7, "weights {a} vs {b}");
+        }
+        let scale = ser
+            .schedule
+            .values
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let worst = par
+            .schedule
+            .values
+            .iter()
+            .zip(&ser.schedule.values)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert_eq!(par.schedule.values.len(), ser.schedule.values.len());
+        assert!(
+            worst <= 1e-9 * scale,
+            "schedule differs by {worst:e} (scale {scale:e})"
+        );
     }
 }

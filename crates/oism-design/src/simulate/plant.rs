@@ -290,3 +290,50 @@ fn dot_rm(a: &[f64], b: &[f64]) -> f64 {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{examples, minmax_lq, Bound, ControllerSpec, MinMaxOptions};
+    use nalgebra::DVector;
+
+    /// The fused layout advances and observes the plants as `Φ x + Γ (u + γ) + Δ d`, `C x`
+    /// block by block (the formula of [`discretise`], evaluated here with nalgebra).
+    #[test]
+    fn fused_update_is_the_exact_discretisation() {
+        let sys = examples::paper_system();
+        let des = minmax_lq(&sys, &examples::paper_x0(), 1.0, &MinMaxOptions::default()).unwrap();
+        let (ctrl, _) = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-3)
+            .from_design(&des)
+            .unwrap();
+        let x0: Vec<f64> = (0..sys.n()).map(|i| 0.3 * i as f64 - 1.0).collect();
+        let mut sim = PlantSim::new(&ctrl, &x0).unwrap();
+        assert!(
+            !sim.fused.is_empty(),
+            "§6 (n_a = 3, m = 1, constant d) takes the fused path"
+        );
+        let d = ctrl.config().d.values.clone();
+        let mut x = DVector::from_column_slice(&x0);
+        let mut y = vec![0.0; sys.p()];
+        for k in 0..5 {
+            let ug = [0.7 - 0.4 * k as f64];
+            sim.advance(&ug, &d);
+            let mut next = x.clone();
+            for (a, b) in ctrl.plant().blocks().iter().enumerate() {
+                let (o, e) = (sim.xo[a], sim.xo[a + 1]);
+                let ds = discretise(&b.a, &b.b, ctrl.dt());
+                let xa = x.rows(o, e - o).into_owned();
+                let da = DVector::from_column_slice(&d[o..e]);
+                let v = &ds.phi * xa + &ds.gamma_u * ug[0] + &ds.gamma_d * da;
+                next.rows_mut(o, e - o).copy_from(&v);
+            }
+            x = next;
+            let diff = (DVector::from_column_slice(sim.x()) - &x).amax();
+            assert!(diff <= 1e-13 * x.amax().max(1.0), "step {k}: {diff:e}");
+            sim.output(&mut y);
+            let mut yref = vec![0.0; sys.p()];
+            sim.output_blocks(&mut yref);
+            assert_eq!(y, yref, "step {k}: the kept y is C x of the current x");
+        }
+    }
+}

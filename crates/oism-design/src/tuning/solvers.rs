@@ -345,6 +345,46 @@ mod tests {
     }
 
     #[test]
+    fn lanczos_norm_matches_the_svd() {
+        // Wide, tall, low-rank, a near-degenerate top pair, and zero; cold and warm starts.
+        let mut cases = vec![
+            rand_mat(1, 40, 90),
+            rand_mat(2, 90, 40),
+            rand_mat(3, 64, 64),
+        ];
+        cases.push(rand_mat(4, 50, 3) * rand_mat(5, 3, 70));
+        let mut d = DMatrix::<f64>::zeros(30, 30);
+        for i in 0..30 {
+            d[(i, i)] = 1.0 - 1e-9 * i as f64;
+        }
+        cases.push(d);
+        for (k, m) in cases.iter().enumerate() {
+            let exact = norm2(m);
+            let mut start = None;
+            let cold = norm2_lanczos(m, &mut start);
+            assert!(
+                (cold - exact).abs() <= 1e-12 * exact,
+                "case {k}: {cold} vs {exact}"
+            );
+            // Warm start on a perturbed matrix (the envelope's next grid point).
+            let m2 = m * 1.01 + rand_mat(9, m.nrows(), m.ncols()) * 1e-3;
+            let warm = norm2_lanczos(&m2, &mut start);
+            let exact2 = norm2(&m2);
+            assert!(
+                (warm - exact2).abs() <= 1e-12 * exact2,
+                "case {k} warm: {warm} vs {exact2}"
+            );
+        }
+        let mut start = None;
+        assert_eq!(norm2_lanczos(&DMatrix::zeros(5, 8), &mut start), 0.0);
+        let mut bad = rand_mat(6, 4, 4);
+        bad[(1, 2)] = f64::NAN;
+        // Non-finite entries: the SVD's answer, whatever it is.
+        let (l, e) = (norm2_lanczos(&bad, &mut None), norm2(&bad));
+        assert!(l.to_bits() == e.to_bits() || (l.is_nan() && e.is_nan()));
+    }
+
+    #[test]
     fn care_stabilises_an_unstable_pair() {
         let a = DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 1.0, 0.5]);
         let b = DMatrix::from_row_slice(3, 1, &[0.0, 0.0, 1.0]);
