@@ -221,6 +221,88 @@ pub(super) fn norm2_upper(m: &DMatrix<f64>) -> f64 {
     (n1 * ni).sqrt()
 }
 
+/// ‖X‖₂ by Lanczos on the smaller Gram matrix (`X X'` or `X'X`, applied as two products with X,
+/// never formed), with full reorthogonalisation, stopped when the Ritz residual is below
+/// `1e-13 θ` (so the eigenvalue is within that of an eigenvalue of the Gram matrix, and in
+/// practice within rounding: the error is the residual squared over the gap). `start` is the
+/// previous call's top Ritz vector (a warm start along a smooth family of matrices) and is
+/// updated. The dense SVD where Lanczos does not converge or the entries are not finite.
+pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) -> f64 {
+    let (r, c) = x.shape();
+    let dim = r.min(c);
+    if dim == 0 {
+        return 0.0;
+    }
+    if !crate::linalg::all_finite(x) {
+        return norm2(x);
+    }
+    let wide = r <= c; // the Gram in R^r: X (X' v)
+    let mut tmp = DVector::<f64>::zeros(if wide { c } else { r });
+    let mut apply = |v: &DVector<f64>, out: &mut DVector<f64>| {
+        if wide {
+            tmp.gemv_tr(1.0, x, v, 0.0);
+            out.gemv(1.0, x, &tmp, 0.0);
+        } else {
+            tmp.gemv(1.0, x, v, 0.0);
+            out.gemv_tr(1.0, x, &tmp, 0.0);
+        }
+    };
+    let mut q0 = match start.take() {
+        Some(v) if v.len() == dim && v.norm() > 0.0 => v,
+        // A deterministic start with no special direction.
+        _ => DVector::from_fn(dim, |i, _| 1.0 + 0.1 * ((i * 37 % 11) as f64)),
+    };
+    q0 /= q0.norm();
+    let mut basis: Vec<DVector<f64>> = vec![q0];
+    let (mut alpha, mut beta) = (Vec::<f64>::new(), Vec::<f64>::new());
+    let mut w = DVector::<f64>::zeros(dim);
+    for j in 0..dim {
+        apply(&basis[j], &mut w);
+        let a = basis[j].dot(&w);
+        alpha.push(a);
+        // Full reorthogonalisation (twice is enough): also removes α q_j and β q_{j−1}.
+        for _ in 0..2 {
+            for q in &basis {
+                let h = q.dot(&w);
+                w.axpy(-h, q, 1.0);
+            }
+        }
+        let b = w.norm();
+        // The top Ritz pair of the tridiagonal T_j.
+        let k = alpha.len();
+        let t = DMatrix::from_fn(k, k, |i, l| {
+            if i == l {
+                alpha[i]
+            } else if i + 1 == l || l + 1 == i {
+                beta[i.min(l)]
+            } else {
+                0.0
+            }
+        });
+        let eig = nalgebra::SymmetricEigen::new(t);
+        let top = eig.eigenvalues.imax();
+        let theta = eig.eigenvalues[top];
+        let resid = b * eig.eigenvectors[(k - 1, top)].abs();
+        if theta > 0.0 && (resid <= 1e-13 * theta || b <= 1e-15 * theta || k == dim) {
+            let mut y = DVector::<f64>::zeros(dim);
+            for (i, q) in basis.iter().enumerate() {
+                y.axpy(eig.eigenvectors[(i, top)], q, 1.0);
+            }
+            *start = Some(y);
+            return theta.sqrt();
+        }
+        if theta <= 0.0 && b == 0.0 {
+            return 0.0; // X = 0 along the whole Krylov space from a generic start
+        }
+        if k == dim || !(b.is_finite() && b > 0.0) {
+            break;
+        }
+        beta.push(b);
+        basis.push(&w / b);
+    }
+    norm2(x)
+}
+
 /// σ_min/σ_max over the min(rows, cols) singular values (0 for a zero or empty matrix).
 pub(super) fn conditioning(m: &DMatrix<f64>) -> f64 {
     let sv = crate::linalg::singular_values(m);
@@ -255,6 +337,46 @@ mod tests {
             let x2 = lyap_smith(&a, &q).unwrap();
             assert!((x2 - &x).norm() < 1e-8 * x.norm(), "n = {n}");
         }
+    }
+
+    #[test]
+    fn lanczos_norm_matches_the_svd() {
+        // Wide, tall, low-rank, a near-degenerate top pair, and zero; cold and warm starts.
+        let mut cases = vec![
+            rand_mat(1, 40, 90),
+            rand_mat(2, 90, 40),
+            rand_mat(3, 64, 64),
+        ];
+        cases.push(rand_mat(4, 50, 3) * rand_mat(5, 3, 70));
+        let mut d = DMatrix::<f64>::zeros(30, 30);
+        for i in 0..30 {
+            d[(i, i)] = 1.0 - 1e-9 * i as f64;
+        }
+        cases.push(d);
+        for (k, m) in cases.iter().enumerate() {
+            let exact = norm2(m);
+            let mut start = None;
+            let cold = norm2_lanczos(m, &mut start);
+            assert!(
+                (cold - exact).abs() <= 1e-12 * exact,
+                "case {k}: {cold} vs {exact}"
+            );
+            // Warm start on a perturbed matrix (the envelope's next grid point).
+            let m2 = m * 1.01 + rand_mat(9, m.nrows(), m.ncols()) * 1e-3;
+            let warm = norm2_lanczos(&m2, &mut start);
+            let exact2 = norm2(&m2);
+            assert!(
+                (warm - exact2).abs() <= 1e-12 * exact2,
+                "case {k} warm: {warm} vs {exact2}"
+            );
+        }
+        let mut start = None;
+        assert_eq!(norm2_lanczos(&DMatrix::zeros(5, 8), &mut start), 0.0);
+        let mut bad = rand_mat(6, 4, 4);
+        bad[(1, 2)] = f64::NAN;
+        // Non-finite entries: the SVD's answer, whatever it is.
+        let (l, e) = (norm2_lanczos(&bad, &mut None), norm2(&bad));
+        assert!(l.to_bits() == e.to_bits() || (l.is_nan() && e.is_nan()));
     }
 
     #[test]
