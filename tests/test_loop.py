@@ -67,26 +67,33 @@ def test_controller_attributes_and_gains(ctrl: oism.Controller, des: oism.MinMax
     assert ctrl.designed_value == des.value
     assert ctrl.design is des
     g = ctrl.gains
-    # Every field of tuning::Gains, plus the configuration's coordinates and divergence limit.
-    for key in ("l_gain", "observer_poles_re", "kappa", "eta", "r0", "beta", "m", "tau", "tau_rule",
-                "injection", "filter_order", "bound", "overridden", "h_pinv_norm", "coordinates",
-                "divergence_limit"):
-        assert key in g, key
-    assert isinstance(g["l_gain"], np.ndarray) and g["l_gain"].shape == (9, 6)
-    np.testing.assert_array_equal(g["l_gain"], ctrl.L)
-    assert isinstance(g["observer_poles_re"], np.ndarray) and (g["observer_poles_re"] < 0).all()
+    # Every field of tuning::Gains, in the shape of gains= (docs/gains.md) plus the diagnostics.
+    assert set(g) == {"observer", "sliding", "bound", "divergence_limit", "diagnostics"}
+    obs, est, diag = g["observer"], g["observer"]["estimator"], g["diagnostics"]
+    for part, keys in (
+        (obs, ("L", "tau", "filter_order", "coordinates", "estimator")),
+        (g["sliding"], ("beta", "switching")),
+        (g["bound"], ("kind", "kappa", "eta")),
+        (diag, ("observer_poles_re", "r0", "m", "tau_rule", "overridden", "h_pinv_norm")),
+    ):
+        for key in keys:
+            assert key in part, key
+    assert isinstance(obs["L"], np.ndarray) and obs["L"].shape == (9, 6)
+    np.testing.assert_array_equal(obs["L"], ctrl.L)
+    assert isinstance(diag["observer_poles_re"], np.ndarray) and (diag["observer_poles_re"] < 0).all()
     # docs/observer.md defaults: the finite-time observer for every l, t_c ≤ 0.05 T, with the
     # a-priori bound b(t) it projects onto, and its windows (the last one ends at t_c).
-    assert g["injection"] == "finite_time" and g["filter_order"] == 2
-    assert 0 < g["t_c"] <= 0.05 * 5.0 and g["t_c_meets_target"]
-    assert g["windows"][-1]["t"] == pytest.approx(g["t_c"])
-    assert set(g["b"]) == {"table"}
-    assert all(w["rank"] <= 9 for w in g["windows"]) and g["windows"][-1]["rank"] == 9
-    assert g["tau"] == pytest.approx(1e-2) and g["bound"]["kind"] == "envelope"
-    assert g["coordinates"] == "sliding_compensated"
-    assert g["r0"] == pytest.approx(np.sqrt(3) * 1.5)
-    assert set(g["beta"]) == {"table"} and isinstance(g["beta"]["table"]["values"], np.ndarray)
-    assert g["overridden"] == []
+    assert est["kind"] == "finite_time" and obs["filter_order"] == 2
+    assert 0 < est["t_c"] <= 0.05 * 5.0 and diag["t_c_meets_target"]
+    assert diag["windows"][-1]["t"] == pytest.approx(est["t_c"])
+    assert set(diag["b"]) == {"table"}
+    assert all(w["rank"] <= 9 for w in diag["windows"]) and diag["windows"][-1]["rank"] == 9
+    assert obs["tau"] == pytest.approx(1e-2) and g["bound"]["kind"] == "envelope"
+    assert obs["coordinates"] == "sliding_compensated"
+    assert diag["r0"] == pytest.approx(np.sqrt(3) * 1.5)
+    beta = g["sliding"]["beta"]
+    assert set(beta) == {"table"} and isinstance(beta["table"]["values"], np.ndarray)
+    assert diag["overridden"] == []
     K, k = ctrl.gain(1.0)
     K2, k2 = des.gain(1.0)
     np.testing.assert_array_equal(K, K2)
@@ -96,48 +103,54 @@ def test_controller_attributes_and_gains(ctrl: oism.Controller, des: oism.MinMax
 
 def test_paper_preset_and_overrides(des: oism.MinMaxDesign, x0_off: np.ndarray) -> None:
     p = oism.Controller(des, dt=1e-4, gains="paper").gains
-    assert (p["injection"], p["filter_order"], p["coordinates"]) == ("unit_vector", 1, "paper")
-    assert "constant" in p["beta"]  # constant gains
+    po = p["observer"]
+    assert (po["estimator"]["kind"], po["filter_order"], po["coordinates"]) == ("unit_vector", 1, "paper")
+    assert "constant" in p["sliding"]["beta"]  # constant gains
     c = oism.Controller(
         des,
         dt=1e-4,
-        gains=dict(beta=4.0, M=[5.0], tau=0.01, filter_order=1, injection="unit_vector",
-                   coordinates="paper", bound="lyapunov"),
+        gains={
+            "observer": {"tau": 0.01, "filter_order": 1, "coordinates": "paper",
+                         "estimator": {"kind": "unit_vector", "M": [5.0]}},
+            "sliding": {"beta": 4.0},
+            "bound": {"kind": "lyapunov"},
+        },
     )
     g = c.gains
-    assert g["beta"] == {"constant": 4.0} and g["m"] == [{"constant": 5.0}]
-    assert g["tau"] == 0.01 and g["filter_order"] == 1 and g["bound"]["kind"] == "lyapunov"
-    assert g["coordinates"] == "paper"
-    assert {"beta", "m_gains", "tau"} <= set(g["overridden"])
+    assert g["sliding"]["beta"] == {"constant": 4.0} and g["observer"]["estimator"]["M"] == [{"constant": 5.0}]
+    assert g["observer"]["tau"] == 0.01 and g["observer"]["filter_order"] == 1 and g["bound"]["kind"] == "lyapunov"
+    assert g["observer"]["coordinates"] == "paper"
+    assert {"beta", "m_gains", "tau"} <= set(g["diagnostics"]["overridden"])
     tr = oism.simulate(c, x0_off, T=0.2)
     s = tr.summary()
     assert tr.s[0, 0] == 0.0
     assert s["max_beta_dt"] == pytest.approx(4.0 * 1e-4)
     assert s["max_abs_s"] <= 5 * s["max_beta_dt"]
     # Profile forms: exponential, table, and a profile fed back from ctrl.gains.
-    e = oism.Controller(des, dt=1e-3, gains=dict(beta=dict(c0=1.5, c1=2.0, rate=0.5)))
-    assert e.gains["beta"] == {"exp": {"c0": 1.5, "c1": 2.0, "rate": 0.5}}
-    t = oism.Controller(des, dt=1e-3, gains=dict(beta=dict(h=1.0, values=[3.0, 2.0, 1.5])))
-    assert t.gains["beta"]["table"]["values"].tolist() == [3.0, 2.0, 1.5]
-    back = oism.Controller(des, dt=1e-3, gains=dict(beta=t.gains["beta"], L=t.gains["l_gain"]))
-    assert back.gains["beta"]["table"]["values"].tolist() == [3.0, 2.0, 1.5]
+    e = oism.Controller(des, dt=1e-3, gains={"sliding": {"beta": dict(c0=1.5, c1=2.0, rate=0.5)}})
+    assert e.gains["sliding"]["beta"] == {"exp": {"c0": 1.5, "c1": 2.0, "rate": 0.5}}
+    t = oism.Controller(des, dt=1e-3, gains={"sliding": {"beta": dict(h=1.0, values=[3.0, 2.0, 1.5])}})
+    assert t.gains["sliding"]["beta"]["table"]["values"].tolist() == [3.0, 2.0, 1.5]
+    back = oism.Controller(des, dt=1e-3, gains={"sliding": {"beta": t.gains["sliding"]["beta"]},
+                                                "observer": {"L": t.gains["observer"]["L"]}})
+    assert back.gains["sliding"]["beta"]["table"]["values"].tolist() == [3.0, 2.0, 1.5]
     np.testing.assert_array_equal(back.L, t.L)
     # Other injections.
-    st = oism.Controller(des, dt=1e-3, gains=dict(injection="super_twisting", filter_order=0))
-    assert st.gains["injection"] == "super_twisting"
-    df = oism.Controller(des, dt=1e-3, gains=dict(injection="differentiator"))
-    assert df.gains["injection"] == "differentiator"
+    st = oism.Controller(des, dt=1e-3, gains={"observer": {"estimator": {"kind": "super_twisting"}, "filter_order": 0}})
+    assert st.gains["observer"]["estimator"]["kind"] == "super_twisting"
+    df = oism.Controller(des, dt=1e-3, gains={"observer": {"estimator": {"kind": "differentiator"}}})
+    assert df.gains["observer"]["estimator"]["kind"] == "differentiator"
     # x_tilde0 enters r0 = √N μ + |x̃(0)|.
     xt = oism.Controller(des, dt=1e-3, mu=1.0, x_tilde0=np.ones(9))
-    assert xt.gains["r0"] == pytest.approx(np.sqrt(3) + 3.0)
+    assert xt.gains["diagnostics"]["r0"] == pytest.approx(np.sqrt(3) + 3.0)
     np.testing.assert_array_equal(xt.x_tilde0, np.ones(9))
 
 
 def test_q_as_a_table_and_gains_none(des: oism.MinMaxDesign) -> None:
     c = oism.Controller(des, dt=1e-3, q=dict(h=1.0, values=[1.0, 0.5, 0.5, 0.5, 0.5, 0.5]), gains=None)
-    assert c.q == 1.0 and c.gains["q0"] == 1.0 and c.gains["q_max"] == 1.0
+    assert c.q == 1.0 and c.gains["diagnostics"]["q0"] == 1.0 and c.gains["diagnostics"]["q_max"] == 1.0
     auto = oism.Controller(des, dt=1e-3, q=1.0)
-    beta_t, beta_c = c.gains["beta"]["table"]["values"], auto.gains["beta"]["table"]["values"]
+    beta_t, beta_c = c.gains["sliding"]["beta"]["table"]["values"], auto.gains["sliding"]["beta"]["table"]["values"]
     assert beta_t[0] == pytest.approx(beta_c[0]) and beta_t[-1] < beta_c[-1]  # β follows q(t)
     with pytest.raises(oism.InvalidValueError) as info:
         oism.Controller(des, q=dict(c1=1.0, rate=1.0))
@@ -145,32 +158,34 @@ def test_q_as_a_table_and_gains_none(des: oism.MinMaxDesign) -> None:
 
 
 @pytest.mark.parametrize(
-    "kwargs, cls, name",
+    "kwargs, cls, name, says",
     [
-        (dict(dt=0.0), oism.InvalidValueError, "dt"),
-        (dict(dt=np.nan), oism.InvalidValueError, "dt"),
-        (dict(q=-1.0), oism.InvalidValueError, "q"),
-        (dict(mu=-1.0), oism.InvalidValueError, "mu"),
-        (dict(tau=0.0), oism.InvalidValueError, "tau"),
-        (dict(x_tilde0=np.zeros(4)), oism.ShapeError, "x_tilde0"),
-        (dict(gains="nope"), oism.InvalidValueError, "gains"),
-        (dict(gains=dict(betta=1.0)), oism.InvalidValueError, "gains"),
-        (dict(gains=dict(injection="magic")), oism.InvalidValueError, "gains.injection"),
-        (dict(gains=dict(coordinates="polar")), oism.InvalidValueError, "gains.coordinates"),
-        (dict(gains=dict(bound="tight")), oism.InvalidValueError, "gains.bound"),
-        (dict(gains=dict(beta=-1.0)), oism.InvalidValueError, "gains.beta"),
-        (dict(gains=dict(beta="big")), oism.InvalidValueError, "gains.beta"),
-        (dict(gains=dict(M=[])), oism.InvalidValueError, "gains.M"),
-        (dict(gains=dict(L=np.zeros((9, 5)))), oism.ShapeError, "gains.L"),
-        (dict(gains=dict(L=np.zeros((9, 6)))), oism.InvalidValueError, "gains.L"),
-        (dict(gains=dict(filter_order=-1)), oism.InvalidValueError, "gains.filter_order"),
-        (dict(tau=0.01, gains=dict(tau=0.02)), oism.InvalidValueError, "tau"),
+        (dict(dt=0.0), oism.InvalidValueError, "dt", "dt"),
+        (dict(dt=np.nan), oism.InvalidValueError, "dt", "dt"),
+        (dict(q=-1.0), oism.InvalidValueError, "q", "q"),
+        (dict(mu=-1.0), oism.InvalidValueError, "mu", "mu"),
+        (dict(tau=0.0), oism.InvalidValueError, "tau", "tau"),
+        (dict(x_tilde0=np.zeros(4)), oism.ShapeError, "x_tilde0", "x_tilde0"),
+        (dict(gains="nope"), oism.InvalidValueError, "gains", "nope"),
+        (dict(gains=dict(betta=1.0)), oism.InvalidValueError, "gains", "betta"),
+        # A value the options' types refuse is named by its part and says what it got.
+        (dict(gains={"observer": {"estimator": {"kind": "magic"}}}), oism.InvalidValueError, "gains.observer", "magic"),
+        (dict(gains={"observer": {"coordinates": "polar"}}), oism.InvalidValueError, "gains.observer", "polar"),
+        (dict(gains={"bound": {"kind": "tight"}}), oism.InvalidValueError, "gains.bound", "tight"),
+        (dict(gains={"sliding": {"beta": -1.0}}), oism.InvalidValueError, "gains.sliding.beta", "-1"),
+        (dict(gains={"sliding": {"beta": "big"}}), oism.InvalidValueError, "gains.sliding", "must be a number"),
+        (dict(gains={"observer": {"estimator": {"kind": "unit_vector", "M": []}}}), oism.InvalidValueError,
+         "gains.observer.estimator.M", "empty"),
+        (dict(gains={"observer": {"L": np.zeros((9, 5))}}), oism.ShapeError, "gains.observer.L", "(9, 6)"),
+        (dict(gains={"observer": {"L": np.zeros((9, 6))}}), oism.InvalidValueError, "gains.observer.L", "Hurwitz"),
+        (dict(gains={"observer": {"filter_order": -1}}), oism.InvalidValueError, "gains.observer", "-1"),
+        (dict(tau=0.01, gains={"observer": {"tau": 0.02}}), oism.InvalidValueError, "tau", "given twice"),
     ],
 )
-def test_controller_refuses_bad_input(des: oism.MinMaxDesign, kwargs: dict, cls: type, name: str) -> None:
+def test_controller_refuses_bad_input(des: oism.MinMaxDesign, kwargs: dict, cls: type, name: str, says: str) -> None:
     with pytest.raises(cls) as info:
         oism.Controller(des, **kwargs)
-    assert info.value.name == name, (kwargs, str(info.value))
+    assert info.value.name == name and says in str(info.value), (kwargs, str(info.value))
 
 
 def test_controller_needs_a_design() -> None:
@@ -188,7 +203,7 @@ def test_starts_on_the_surface_and_slides(ctrl: oism.Controller, x0_off: np.ndar
     assert np.abs(tr.s).max() == s["max_abs_s"]
     # max |s| = O(β dt) (measured 1.46 max β dt, docs/observer.md)
     assert s["max_abs_s"] <= 5 * s["max_beta_dt"]
-    assert s["max_beta_dt"] == pytest.approx(np.max(ctrl.gains["beta"]["table"]["values"]) * 1e-4, rel=0.05)
+    assert s["max_beta_dt"] == pytest.approx(np.max(ctrl.gains["sliding"]["beta"]["table"]["values"]) * 1e-4, rel=0.05)
     assert tr.t.shape == (5001,) and tr.x.shape == (5001, 9) and tr.y.shape == (5001, 6)
     for name in ("u", "u0", "u1", "s", "u0_true", "gamma"):
         assert getattr(tr, name).shape == (5001, 1), name
