@@ -217,11 +217,13 @@ def _paper_with_gains(tmp_path: Path, gains: str) -> Path:
 
 @needs_loop
 def test_gain_overrides(tmp_path: Path) -> None:
-    p = _paper_with_gains(tmp_path, 'tau = 0.005\nM = 5.0\nbeta = { c0 = 2.0, c1 = 3.0, rate = 1.0 }\ninjection = "unit_vector"')
+    p = _paper_with_gains(tmp_path, 'observer.tau = 0.005\nobserver.estimator = { kind = "unit_vector", M = 5.0 }\n'
+                                    'sliding.beta = { c0 = 2.0, c1 = 3.0, rate = 1.0 }')
     cfg = config.load(p)
-    assert cfg.gains == {"tau": 0.005, "M": 5.0, "beta": {"c0": 2.0, "c1": 3.0, "rate": 1.0}, "injection": "unit_vector"}
+    assert cfg.gains == {"observer": {"tau": 0.005, "estimator": {"kind": "unit_vector", "M": 5.0}},
+                         "sliding": {"beta": {"c0": 2.0, "c1": 3.0, "rate": 1.0}}}
     data = demo.execute(cfg, None, out=io.StringIO())
-    g = data["controller"]["gains"]
+    g = data["controller"]["gains"]  # summary.json: the flat view (GainsReport.flat)
     assert g["tau"] == 0.005 and g["m"] == [{"constant": 5.0}]
     assert g["beta"] == {"exp": {"c0": 2.0, "c1": 3.0, "rate": 1.0}}
     assert data["controller"]["gains_mode"] == "overrides"
@@ -230,8 +232,9 @@ def test_gain_overrides(tmp_path: Path) -> None:
 @needs_loop
 @pytest.mark.parametrize(
     "gains, key",
-    [("tau = -1.0", "controller.gains.tau"), ('injection = "foo"', "controller.gains.injection"),
-     ("L = [[0, 0], [0, 0]]", "controller.gains.L"), ("tauu = 1.0", "controller.gains")],
+    [("observer.tau = -1.0", "controller.gains.observer.tau"),
+     ('observer.estimator.kind = "foo"', "controller.gains.observer"),
+     ("observer.L = [[0, 0], [0, 0]]", "controller.gains.observer.L"), ("tauu = 1.0", "controller.gains")],
 )
 def test_refused_gain_override_names_the_key(tmp_path: Path, gains: str, key: str) -> None:
     p = _paper_with_gains(tmp_path, gains)

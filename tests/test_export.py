@@ -230,7 +230,7 @@ def test_bad_inputs_are_named(paper: oism.Controller, tmp_path: Path) -> None:
         paper.export(rust=3.5)
     ex = oism.examples.paper()
     des = oism.minmax_lq(ex.system, ex.x0, ex.T)
-    hier = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains={"injection": "unit_vector"})
+    hier = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains={"observer": {"estimator": {"kind": "unit_vector"}}})
     with pytest.raises(oism.InvalidValueError) as e:
         hier.export(rust=tmp_path / "h.rs")
     assert e.value.name == "observer.injection"

@@ -60,8 +60,10 @@ def test_unknown_keys_and_bad_values_are_named_by_their_path(des: oism.MinMaxDes
 
 
 def test_flat_keys_warn_and_name_the_new_path(des: oism.MinMaxDesign) -> None:
-    with pytest.warns(DeprecationWarning, match=r'gains\["observer"\]\["tau"\]'):
-        ctrl = oism.Controller(des, dt=1e-3, gains={"tau": 0.01, "u1": "unit"})
+    # One warning per flat key, each naming its new path.
+    with pytest.warns(DeprecationWarning, match=r'gains\["sliding"\]\["switching"\]'):
+        with pytest.warns(DeprecationWarning, match=r'gains\["observer"\]\["tau"\]'):
+            ctrl = oism.Controller(des, dt=1e-3, gains={"tau": 0.01, "u1": "unit"})
     g = ctrl.gains
     assert g["observer"]["tau"] == 0.01 and g["sliding"]["switching"] == {"law": "unit"}
     with pytest.warns(DeprecationWarning, match=r"ctrl.gains\['observer'\]\['tau'\]"):
@@ -70,6 +72,38 @@ def test_flat_keys_warn_and_name_the_new_path(des: oism.MinMaxDesign) -> None:
         assert g["warnings"] == g["diagnostics"]["warnings"]
     flat = g.flat()
     assert flat["tau"] == 0.01 and flat["u1"] == "unit" and flat["injection"] == g["observer"]["estimator"]["kind"]
+
+
+@pytest.mark.parametrize("gains, cls, name", [
+    ({"injection": "magic"}, oism.InvalidValueError, "gains.injection"),
+    ({"coordinates": "polar"}, oism.InvalidValueError, "gains.coordinates"),
+    ({"bound": "tight"}, oism.InvalidValueError, "gains.bound"),
+    ({"beta": -1.0}, oism.InvalidValueError, "gains.beta"),
+    ({"beta": "big"}, oism.InvalidValueError, "gains.beta"),
+    ({"M": []}, oism.InvalidValueError, "gains.M"),
+    ({"L": np.zeros((9, 5))}, oism.ShapeError, "gains.L"),
+    ({"filter_order": -1}, oism.InvalidValueError, "gains.filter_order"),
+    ({"u1": "bang"}, oism.InvalidValueError, "gains.u1"),
+    ({"u1_width": 0.2}, oism.InvalidValueError, "gains.u1_width"),
+    ({"u1": "unit", "u1_width": 2.0}, oism.InvalidValueError, "gains.u1_width"),
+    ({"t_c": -1.0}, oism.InvalidValueError, "gains.t_c"),
+    ({"noise": -1e-3}, oism.InvalidValueError, "gains.noise"),
+])
+def test_a_refused_flat_key_keeps_its_flat_name(des: oism.MinMaxDesign, gains: dict, cls: type, name: str) -> None:
+    # Refused while the options are read, before the deprecation is issued: no warning.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        with pytest.raises(cls) as info:
+            oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains=gains)
+    assert info.value.name == name, str(info.value)
+
+
+def test_a_flat_key_refused_by_the_tuning_warns_first(des: oism.MinMaxDesign) -> None:
+    # L is checked (Ã − L C Hurwitz) after the options are read: the warning, then the error.
+    with pytest.warns(DeprecationWarning, match=r'gains\["observer"\]\["L"\]'):
+        with pytest.raises(oism.InvalidValueError) as info:
+            oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"L": np.zeros((9, 6))})
+    assert info.value.name == "gains.L"
 
 
 def test_the_extension_does_not_import_the_package_for_its_methods() -> None:

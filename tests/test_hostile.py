@@ -803,8 +803,8 @@ def test_a_barely_observable_plant_warns_with_the_figure() -> None:
         ctrl = oism.Controller(des, q=1.0, mu=2.0, dt=1e-3)
     messages = [str(w.message) for w in record]
     assert any(re.search(r"H is poorly conditioned: σ_min/σ_max = \d\.\d+e-\d+", m) for m in messages), messages
-    assert ctrl.gains["h_conditioning"] < 1e-6
-    assert any("poorly conditioned" in w for w in ctrl.gains["warnings"])
+    assert ctrl.gains["diagnostics"]["h_conditioning"] < 1e-6
+    assert any("poorly conditioned" in w for w in ctrl.gains["diagnostics"]["warnings"])
 
 
 def test_a_well_conditioned_design_does_not_warn(world: dict[str, Any]) -> None:
@@ -815,7 +815,7 @@ def test_a_well_conditioned_design_does_not_warn(world: dict[str, Any]) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error", oism.OismWarning)
         ctrl = oism.Controller(des, q=1.0, mu=2.0, dt=1e-3)
-    assert ctrl.gains["warnings"] == [] and ctrl.gains["h_conditioning"] > 1e-3
+    assert ctrl.gains["diagnostics"]["warnings"] == [] and ctrl.gains["diagnostics"]["h_conditioning"] > 1e-3
 
 
 def test_gamma_beyond_q_is_flagged_by_the_runs_own_checks() -> None:

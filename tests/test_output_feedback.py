@@ -40,16 +40,16 @@ def test_p1_meets_every_promise_over_the_whole_run(ctrl: oism.Controller, des: o
     assert set(checks) >= {"estimate_converged", "sliding_kept", "cost", "gamma_within_q", "x0_within_mu",
                            "horizon_within_design"}
     assert all(c["passed"] is True for c in checks.values()), checks
-    g = ctrl.gains
+    t_c = ctrl.gains["observer"]["estimator"]["t_c"]
     # 1. never worse than the prior, at t = 0 and against 2 b(t) throughout.
     assert s["initial_error"] <= s["prior_error"]
     assert s["max_error_over_bound"] <= 1.0
     # 2. converged by the designed t_c ≤ 0.05 T.
-    assert s["t_c"] == pytest.approx(g["t_c"]) and s["t_c_designed"] and g["t_c"] <= 0.05 * 5.0
+    assert s["t_c"] == pytest.approx(t_c) and s["t_c_designed"] and t_c <= 0.05 * 5.0
     assert s["converged_error"] <= 0.01 * s["max_state"]
     e = np.linalg.norm(np.asarray(traj.x) - np.asarray(traj.x_hat), axis=1)
     t = np.asarray(traj.t)
-    assert e[t >= g["t_c"] - 1e-12].max() <= 0.01 * np.linalg.norm(traj.x, axis=1).max()
+    assert e[t >= t_c - 1e-12].max() <= 0.01 * np.linalg.norm(traj.x, axis=1).max()
     # 3. slides from t = 0.
     assert np.asarray(traj.s)[0, 0] == 0.0
     assert s["min_sliding_margin"] > 0 and s["max_abs_s"] <= 5 * s["max_beta_dt"]
@@ -92,22 +92,26 @@ def test_output_noise_is_seeded_and_checked(ctrl: oism.Controller, des: oism.Min
 
 
 def test_t_c_and_noise_are_designed_and_overridable(des: oism.MinMaxDesign) -> None:
+    def finite_time(**params: float) -> dict:
+        return {"observer": {"estimator": {"kind": "finite_time", **params}}}
+
     quiet = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5).gains
     with pytest.warns(oism.ConditioningWarning, match="miss its target"):
-        noisy = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"noise": 1e-3}).gains
-    assert noisy["noise"] == 1e-3 and noisy["predicted_error"] > quiet["predicted_error"]
-    assert noisy["t_c_meets_target"] is False and noisy["warnings"]
-    assert noisy["t_c"] >= quiet["t_c"]
-    assert quiet["t_c_meets_target"] and "shortest" in quiet["t_c_rule"]
-    given = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains={"t_c": 0.03}).gains
-    assert given["t_c"] == pytest.approx(0.03) and "t_c" in given["overridden"]
-    assert given["windows"][-1]["t"] == pytest.approx(0.03)
-    for bad in ({"t_c": -1.0}, {"t_c": 10.0}, {"noise": -1e-3}):
+        noisy = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains=finite_time(noise=1e-3)).gains
+    (qe, qd), (ne, nd) = ((g["observer"]["estimator"], g["diagnostics"]) for g in (quiet, noisy))
+    assert ne["noise"] == 1e-3 and nd["predicted_error"] > qd["predicted_error"]
+    assert nd["t_c_meets_target"] is False and nd["warnings"]
+    assert ne["t_c"] >= qe["t_c"]
+    assert qd["t_c_meets_target"] and "shortest" in qd["t_c_rule"]
+    given = oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains=finite_time(t_c=0.03)).gains
+    assert given["observer"]["estimator"]["t_c"] == pytest.approx(0.03) and "t_c" in given["diagnostics"]["overridden"]
+    assert given["diagnostics"]["windows"][-1]["t"] == pytest.approx(0.03)
+    for bad in (finite_time(t_c=-1.0), finite_time(t_c=10.0), finite_time(noise=-1e-3)):
         with pytest.raises(oism.InvalidValueError):
             oism.Controller(des, dt=1e-4, q=1.0, mu=1.5, gains=bad)
     # The paper's scheme stays available and designs no t_c.
     paper = oism.Controller(des, dt=1e-4, gains="paper").gains
-    assert paper["injection"] == "unit_vector" and paper["t_c"] == 0.0
+    assert paper["observer"]["estimator"]["kind"] == "unit_vector" and paper["diagnostics"]["t_c"] == 0.0
 
 
 def test_cli_warns_and_exits_3_when_a_check_fails(tmp_path: Path) -> None:
@@ -178,4 +182,4 @@ def test_hostile_windows_in_a_saved_controller_are_named_errors(ctrl: oism.Contr
         oism.Controller.from_json(json.dumps(bad))
     # ∞ tolerances are written as null and read back.
     again = oism.Controller.from_json(ctrl.to_json())
-    assert again.gains["t_c"] == ctrl.gains["t_c"]
+    assert again.gains["observer"]["estimator"]["t_c"] == ctrl.gains["observer"]["estimator"]["t_c"]

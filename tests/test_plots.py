@@ -36,7 +36,7 @@ def run() -> Dict[str, Any]:
     paper_ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains="paper")
     paper_traj = oism.simulate(paper_ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0), T=1.0)
     # The automatic gains with the paper's discontinuous u1 (the default is a boundary layer).
-    unit_ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains={"u1": "unit"})
+    unit_ctrl = oism.Controller(des, dt=1e-3, q=1.0, mu=2.0, gains={"sliding": {"switching": {"law": "unit"}}})
     unit_traj = oism.simulate(unit_ctrl, ex.x0, gamma=oism.Sine(1.0, 1.0), T=1.0)
     return dict(ex=ex, des=des, ctrl=ctrl, traj=traj, full=full, paper_ctrl=paper_ctrl, paper_traj=paper_traj,
                 unit_ctrl=unit_ctrl, unit_traj=unit_traj)
@@ -167,7 +167,7 @@ def test_the_checker_catches_what_it_should() -> None:
 
 def test_zoom_covers_the_transient(run: Dict[str, Any]) -> None:
     traj, ex = run["traj"], run["ex"]
-    t_c = run["ctrl"].gains["t_c"]
+    t_c = run["ctrl"].gains["observer"]["estimator"]["t_c"]
     fig = plots.fig_states(traj, 1, system=ex.system, pyplot=False)
     left, right = fig.axes[0::2], fig.axes[1::2]
     lo, hi = right[0].get_xlim()
@@ -203,11 +203,11 @@ def test_s_figure_explains_the_start(run: Dict[str, Any]) -> None:
     fig = plots.fig_s(traj, pyplot=False, ctrl=ctrl)
     assert not any("β(0)·dt" in c.get_text() for c in fig.axes[0].texts)
     assert "β(0)·dt" not in plots.s_caption(traj, ctrl)
-    assert s.max() <= ctrl.gains["beta"]["table"]["values"][0] * ctrl.dt
+    assert s.max() <= ctrl.gains["sliding"]["beta"]["table"]["values"][0] * ctrl.dt
     traj, ctrl = run["unit_traj"], run["unit_ctrl"]
     s = np.abs(np.asarray(traj.s)).ravel()
     t = np.asarray(traj.t)
-    t_c = ctrl.gains["t_c"]
+    t_c = ctrl.gains["observer"]["estimator"]["t_c"]
     fig = plots.fig_s(traj, pyplot=False, ctrl=ctrl)
     ax = fig.axes[0]
     ref = next(ln for ln in ax.get_lines() if ln.get_label() == r"$\beta(t)\,dt$")

@@ -471,6 +471,11 @@ def test_closed_loop(
     np.testing.assert_array_equal(again.x, tr.x)
 
 
+def _with(gains: dict[str, Any], part: str, **values: Any) -> dict[str, Any]:
+    """``gains`` with ``values`` set in its part ``part`` (``gains`` itself unchanged)."""
+    return dict(gains, **{part: dict(gains.get(part, {}), **values)})
+
+
 @settings(
     max_examples=60, derandomize=True, database=None, deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
@@ -482,11 +487,10 @@ def test_closed_loop(
     gains=st.fixed_dictionaries(
         {},
         optional={
-            "beta": st.floats(0.5, 5.0),
-            "filter_order": st.integers(1, 3),
-            "bound": st.sampled_from(["envelope", "lyapunov"]),
+            "observer": st.fixed_dictionaries({}, optional={"filter_order": st.integers(1, 3)}),
+            "sliding": st.fixed_dictionaries({}, optional={"beta": st.floats(0.5, 5.0), "eps_s": st.floats(0.0, 1e-3)}),
+            "bound": st.fixed_dictionaries({}, optional={"kind": st.sampled_from(["envelope", "lyapunov"])}),
             "divergence_limit": st.floats(10.0, 1e6),
-            "eps_s": st.floats(0.0, 1e-3),
         },
     ),
     badval=bad_reals,
@@ -507,10 +511,10 @@ def test_controllers(loop_world: dict[str, Any], dt: float, q: float, mu: float,
         (dict(mu=0.0), "mu"),
         (dict(tau=dt / 2), "tau"),
         (dict(x_tilde0=np.full(4, badval)), "x_tilde0"),
-        (dict(gains=dict(gains, beta=-1.0)), "gains.beta"),
+        (dict(gains=_with(gains, "sliding", beta=-1.0)), "gains.sliding.beta"),
         (dict(gains=dict(gains, divergence_limit=-1.0)), "gains.divergence_limit"),
-        (dict(gains=dict(gains, filter_order=-1)), "gains.filter_order"),
-        (dict(gains=dict(gains, L=np.full((4, 4), badval))), "gains.L"),
+        (dict(gains=_with(gains, "observer", filter_order=-1)), "gains.observer"),
+        (dict(gains=_with(gains, "observer", L=np.full((4, 4), badval))), "gains.observer.L"),
     ]:
         args: dict[str, Any] = dict(dt=dt, q=q, mu=mu, gains=gains)
         args.update(kwargs)

@@ -286,7 +286,7 @@ class ConditioningWarning(OismWarning):
     """The tuning found the estimate poorly conditioned: the observability stack H or the
     finite-time observer's window has a small σ_min/σ_max, or the estimate is predicted to miss
     its target. Issued by :class:`oism.Controller`; the message states the figure (the same
-    text is in ``Controller.gains["warnings"]``).
+    text is in ``Controller.gains["diagnostics"]["warnings"]``).
 
     Parameters
     ----------
