@@ -471,7 +471,7 @@ def test_closed_loop(
     np.testing.assert_array_equal(again.x, tr.x)
 
 
-def _with(gains: dict[str, Any], part: str, **values: Any) -> dict[str, Any]:
+def _gains_with(gains: dict[str, Any], part: str, **values: Any) -> dict[str, Any]:
     """``gains`` with ``values`` set in its part ``part`` (``gains`` itself unchanged)."""
     return dict(gains, **{part: dict(gains.get(part, {}), **values)})
 
@@ -511,10 +511,10 @@ def test_controllers(loop_world: dict[str, Any], dt: float, q: float, mu: float,
         (dict(mu=0.0), "mu"),
         (dict(tau=dt / 2), "tau"),
         (dict(x_tilde0=np.full(4, badval)), "x_tilde0"),
-        (dict(gains=_with(gains, "sliding", beta=-1.0)), "gains.sliding.beta"),
+        (dict(gains=_gains_with(gains, "sliding", beta=-1.0)), "gains.sliding.beta"),
         (dict(gains=dict(gains, divergence_limit=-1.0)), "gains.divergence_limit"),
-        (dict(gains=_with(gains, "observer", filter_order=-1)), "gains.observer"),
-        (dict(gains=_with(gains, "observer", L=np.full((4, 4), badval))), "gains.observer.L"),
+        (dict(gains=_gains_with(gains, "observer", filter_order=-1)), "gains.observer"),
+        (dict(gains=_gains_with(gains, "observer", L=np.full((4, 4), badval))), "gains.observer.L"),
     ]:
         args: dict[str, Any] = dict(dt=dt, q=q, mu=mu, gains=gains)
         args.update(kwargs)
