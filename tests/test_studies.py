@@ -56,5 +56,6 @@ def test_accuracy_vs_dt_of_the_papers_scheme(des: oism.MinMaxDesign) -> None:
 
 def test_accuracy_vs_dt_options(des: oism.MinMaxDesign) -> None:
     x0 = np.asarray(des.x0) + 0.1
-    rows = studies.accuracy_vs_dt((1e-3,), design=des, x0=x0, gains={"observer": {"tau": 0.05}}, T=3.0, error_window_start=2.0)
+    rows = studies.accuracy_vs_dt((1e-3,), design=des, x0=x0, gains={"observer": {"tau": 0.05}}, T=3.0,
+                                  error_window_start=2.0)
     assert rows[0]["tau"] == 0.05 and np.isfinite(rows[0]["settled_error"])
