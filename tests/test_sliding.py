@@ -54,11 +54,7 @@ def test_boundary_layer_is_the_default_and_keeps_sliding(paper) -> None:
     [
         ({"law": "bang"}, "gains.sliding", "bang"),
         ({"law": "boundary_layer", "width": 0.2}, "gains.sliding.switching.width", "0.5"),
-        pytest.param(
-            {"law": "unit", "width": 2.0}, "gains.sliding.switching", "width",
-            marks=pytest.mark.xfail(strict=True, reason="serde accepts a field on the unit variant of the "
-                                    "internally tagged SwitchingLaw (the flat u1_width is refused)"),
-        ),
+        ({"law": "unit", "width": 2.0}, "gains.sliding", "width"),
     ],
 )
 def test_bad_u1_options_are_named(paper, switching, name, says) -> None:

@@ -179,8 +179,9 @@ pub struct SlidingOptions {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "law", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SwitchingLaw {
-    /// The paper's `−β unit(s)`.
-    Unit,
+    /// The paper's `−β unit(s)` (a struct variant, so that `deny_unknown_fields` refuses a
+    /// `width` given with it: serde ignores extra fields of a unit variant).
+    Unit {},
     /// `−β s / max(|s|, φ)`, φ = width·β(t)·dt, width ≥ 0.5.
     BoundaryLayer {
         /// φ in units of β(t)·dt (default 1).
@@ -196,7 +197,7 @@ fn one() -> f64 {
 impl From<SwitchingLaw> for Switching {
     fn from(s: SwitchingLaw) -> Self {
         match s {
-            SwitchingLaw::Unit => Switching::Unit,
+            SwitchingLaw::Unit {} => Switching::Unit,
             SwitchingLaw::BoundaryLayer { width } => Switching::BoundaryLayer { width },
         }
     }
@@ -205,7 +206,7 @@ impl From<SwitchingLaw> for Switching {
 impl From<Switching> for SwitchingLaw {
     fn from(s: Switching) -> Self {
         match s {
-            Switching::Unit => SwitchingLaw::Unit,
+            Switching::Unit => SwitchingLaw::Unit {},
             Switching::BoundaryLayer { width } => SwitchingLaw::BoundaryLayer { width },
         }
     }
@@ -1163,7 +1164,7 @@ mod tests {
             o.observer.estimator,
             Some(Estimator::UnitVector { m: Some(_), .. })
         ));
-        assert_eq!(o.sliding.switching, Some(SwitchingLaw::Unit));
+        assert_eq!(o.sliding.switching, Some(SwitchingLaw::Unit {}));
         assert_eq!(o.sliding.margin, Some(0.3));
         assert_eq!(o.bound.kind, Some(BoundKind::Lyapunov));
         let new = |k: &str| notes.iter().find(|d| d.old == k).map(|d| d.new.clone());
