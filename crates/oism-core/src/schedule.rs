@@ -33,14 +33,7 @@ pub struct Table {
 /// `c0·a + c1·b + d0·a' + d1·b'` for node values a, b and node slopes a', b'.
 #[inline]
 pub fn hermite_weights(w: f64, h: f64) -> [f64; 4] {
-    let w2 = w * w;
-    let w3 = w2 * w;
-    [
-        2.0 * w3 - 3.0 * w2 + 1.0,
-        3.0 * w2 - 2.0 * w3,
-        (w3 - 2.0 * w2 + w) * h,
-        (w3 - w2) * h,
-    ]
+    crate::embedded::tables::hermite_weights(w, h)
 }
 
 impl Table {
@@ -124,14 +117,25 @@ impl Table {
         &self.values[i * self.width..(i + 1) * self.width]
     }
 
+    /// The table as the borrowed view the firmware loop reads: one interpolation code for both
+    /// loops (they agree bit for bit).
+    #[inline]
+    pub fn view(&self) -> crate::embedded::TableView<'_, f64> {
+        crate::embedded::TableView {
+            t0: self.t0,
+            h: self.h,
+            rows: self.rows(),
+            width: self.width,
+            values: &self.values,
+            slopes: &self.slopes,
+        }
+    }
+
     /// The row `i` and weight `w` with value `(1 − w)·row(i) + w·row(i+1)` at `t` (clamped
     /// outside the grid); needs at least two rows.
     #[inline]
     pub fn locate(&self, t: f64) -> (usize, f64) {
-        let rows = self.rows();
-        let s = ((t - self.t0) / self.h).clamp(0.0, (rows - 1) as f64);
-        let i = (s as usize).min(rows - 2); // s >= 0, so `as` floors
-        (i, s - i as f64)
+        self.view().locate(t)
     }
 
     /// The value at `t` of a one-column table (clamped outside the grid).
@@ -152,24 +156,7 @@ impl Table {
     /// Interpolates at `t` into `out` (`width` long); clamps outside the grid. Allocation-free.
     #[inline]
     pub fn eval_into(&self, t: f64, out: &mut [f64]) {
-        let rows = self.rows();
-        if rows == 1 {
-            out.copy_from_slice(&self.values);
-            return;
-        }
-        let (i, w) = self.locate(t);
-        let (a, b) = (self.row(i), self.row(i + 1));
-        if self.is_hermite() {
-            let c = hermite_weights(w, self.h);
-            let (da, db) = (self.slope_row(i), self.slope_row(i + 1));
-            for j in 0..self.width {
-                out[j] = c[0] * a[j] + c[1] * b[j] + c[2] * da[j] + c[3] * db[j];
-            }
-            return;
-        }
-        for j in 0..self.width {
-            out[j] = a[j] + w * (b[j] - a[j]);
-        }
+        self.view().eval_into(t, out)
     }
 }
 

@@ -45,7 +45,7 @@
 //! x̂ is checked after 2, u after 3 and σ after 4 (NaN/Inf or a norm above the limit:
 //! [`StepError::Divergence`]).
 mod real;
-mod tables;
+pub(crate) mod tables;
 
 #[cfg(feature = "alloc")]
 mod owned;
