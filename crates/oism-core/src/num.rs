@@ -39,63 +39,19 @@ pub fn norm(v: &[f64]) -> f64 {
 /// loop is not bound by the add latency).
 #[inline]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    if n < 8 {
-        let mut s = 0.0;
-        for i in 0..n {
-            s += a[i] * b[i];
-        }
-        return s;
-    }
-    let mut s = [0.0f64; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        s[0] += x[0] * y[0];
-        s[1] += x[1] * y[1];
-        s[2] += x[2] * y[2];
-        s[3] += x[3] * y[3];
-    }
-    let mut r = (s[0] + s[2]) + (s[1] + s[3]);
-    for (x, y) in ra.iter().zip(rb) {
-        r += x * y;
-    }
-    r
+    crate::embedded::real::dot(a, b)
 }
 
 /// `out = M x` for a row-major M with `x.len()` columns (`out.len()` rows).
 #[inline]
 pub fn mat_vec(m: &[f64], x: &[f64], out: &mut [f64]) {
-    let c = x.len();
-    if c == 1 {
-        let x0 = x[0];
-        let r = out.len();
-        for (o, mv) in out.iter_mut().zip(&m[..r]) {
-            *o = mv * x0;
-        }
-        return;
-    }
-    for (o, row) in out.iter_mut().zip(m.chunks_exact(c)) {
-        *o = dot(row, x);
-    }
+    crate::embedded::real::mat_vec(m, x, out)
 }
 
 /// `out += alpha · M x` for a row-major M with `x.len()` columns (`out.len()` rows).
 #[inline]
 pub fn mat_vec_acc(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
-    let c = x.len();
-    if c == 1 {
-        let ax = alpha * x[0];
-        let r = out.len();
-        for (o, mv) in out.iter_mut().zip(&m[..r]) {
-            *o += mv * ax;
-        }
-        return;
-    }
-    for (o, row) in out.iter_mut().zip(m.chunks_exact(c)) {
-        *o += alpha * dot(row, x);
-    }
+    crate::embedded::real::mat_vec_acc(alpha, m, x, out)
 }
 
 /// `out += alpha · M x` for a *column-major* M with `out.len()` rows (axpy by columns: for
@@ -341,26 +297,7 @@ pub fn row_major(m: &DMatrix<f64>) -> alloc::vec::Vec<f64> {
 /// `out = scale · v/|v|`, and `out = 0` when `v = 0` (spec notation `unit`).
 #[inline]
 pub fn unit_into(v: &[f64], scale: f64, out: &mut [f64]) {
-    if v.len() == 1 {
-        // m = 1: `unit` is the sign (no square root).
-        out[0] = if v[0] > 0.0 {
-            scale
-        } else if v[0] < 0.0 {
-            -scale
-        } else {
-            0.0
-        };
-        return;
-    }
-    let n = norm(v);
-    if n > 0.0 {
-        let f = scale / n;
-        for (o, x) in out.iter_mut().zip(v) {
-            *o = f * x;
-        }
-    } else {
-        out.iter_mut().for_each(|o| *o = 0.0);
-    }
+    crate::embedded::real::unit_into(v, scale, out)
 }
 
 /// Iteration cap of the iterative decompositions below, for a matrix of `rows x cols`: far

@@ -44,7 +44,7 @@
 //!
 //! x̂ is checked after 2, u after 3 and σ after 4 (NaN/Inf or a norm above the limit:
 //! [`StepError::Divergence`]).
-mod real;
+pub(crate) mod real;
 pub(crate) mod tables;
 
 #[cfg(feature = "alloc")]
