@@ -126,6 +126,17 @@ impl DenseOp {
     /// `out += alpha · M x`.
     #[inline]
     pub fn apply_acc(&self, alpha: f64, x: &[f64], out: &mut [f64]) {
+        #[cfg(feature = "std")]
+        if !self.by_columns && x.len() == 1 {
+            // One column (B, C B, Ã B, J for m = 1): what the SIMD row form below computes for
+            // each row, `o += α (0 + M_i0 x_0)`, without a reduction per row (vectorises across
+            // rows).
+            let x0 = x[0];
+            for (o, mv) in out.iter_mut().zip(&self.v) {
+                *o += alpha * (0.0 + mv * x0);
+            }
+            return;
+        }
         if !self.by_columns {
             // Large products (the O(n̄ p̄) ones): compiled for the CPU's widest SIMD at run time.
             #[cfg(feature = "std")]
@@ -151,6 +162,99 @@ impl DenseOp {
             25, 26, 27, 28, 29, 30, 31, 32
         );
         cm_mat_vec_acc(alpha, &self.v, x, out)
+    }
+}
+
+impl DenseOp {
+    /// `out1 += a1 · M x1` and `out2 += a2 · M x2` in one pass over M: each result is what
+    /// [`Self::apply_acc`] gives for it alone (the same operations in the same order), but a
+    /// large M is read once for both.
+    #[inline]
+    pub fn apply_acc2(
+        &self,
+        a1: f64,
+        x1: &[f64],
+        out1: &mut [f64],
+        a2: f64,
+        x2: &[f64],
+        out2: &mut [f64],
+    ) {
+        #[cfg(feature = "std")]
+        if !self.by_columns && x1.len() > 1 && x1.len() == x2.len() && out1.len() == out2.len() {
+            return self.arch.dispatch(SimdMatVecAcc2 {
+                a1,
+                a2,
+                m: &self.v,
+                x1,
+                x2,
+                out1,
+                out2,
+            });
+        }
+        self.apply_acc(a1, x1, out1);
+        self.apply_acc(a2, x2, out2);
+    }
+}
+
+/// [`SimdMatVecAcc`] for two vectors at once (each row read once; each dot product with the
+/// same accumulators in the same order as the one-vector kernel).
+#[cfg(feature = "std")]
+struct SimdMatVecAcc2<'a> {
+    a1: f64,
+    a2: f64,
+    m: &'a [f64],
+    x1: &'a [f64],
+    x2: &'a [f64],
+    out1: &'a mut [f64],
+    out2: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for SimdMatVecAcc2<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let c = self.x1.len();
+        let (xh, xt) = S::as_simd_f64s(self.x1);
+        let (zh, zt) = S::as_simd_f64s(self.x2);
+        let rows = self.m.chunks_exact(c);
+        for ((o1, o2), row) in self.out1.iter_mut().zip(self.out2.iter_mut()).zip(rows) {
+            let (rh, rt) = S::as_simd_f64s(row);
+            let zero = simd.splat_f64s(0.0);
+            let (mut a0, mut a1, mut a2, mut a3) = (zero, zero, zero, zero);
+            let (mut b0, mut b1, mut b2, mut b3) = (zero, zero, zero, zero);
+            let (r4, r1) = rh.split_at(rh.len() / 4 * 4);
+            let (x4, x1) = xh.split_at(r4.len());
+            let (z4, z1) = zh.split_at(r4.len());
+            for ((r, x), z) in r4
+                .chunks_exact(4)
+                .zip(x4.chunks_exact(4))
+                .zip(z4.chunks_exact(4))
+            {
+                a0 = simd.mul_add_e_f64s(r[0], x[0], a0);
+                a1 = simd.mul_add_e_f64s(r[1], x[1], a1);
+                a2 = simd.mul_add_e_f64s(r[2], x[2], a2);
+                a3 = simd.mul_add_e_f64s(r[3], x[3], a3);
+                b0 = simd.mul_add_e_f64s(r[0], z[0], b0);
+                b1 = simd.mul_add_e_f64s(r[1], z[1], b1);
+                b2 = simd.mul_add_e_f64s(r[2], z[2], b2);
+                b3 = simd.mul_add_e_f64s(r[3], z[3], b3);
+            }
+            for ((r, x), z) in r1.iter().zip(x1).zip(z1) {
+                a0 = simd.mul_add_e_f64s(*r, *x, a0);
+                b0 = simd.mul_add_e_f64s(*r, *z, b0);
+            }
+            let acc = simd.add_f64s(simd.add_f64s(a0, a1), simd.add_f64s(a2, a3));
+            let bcc = simd.add_f64s(simd.add_f64s(b0, b1), simd.add_f64s(b2, b3));
+            let mut s1 = simd.reduce_sum_f64s(acc);
+            let mut s2 = simd.reduce_sum_f64s(bcc);
+            for ((r, x), z) in rt.iter().zip(xt).zip(zt) {
+                s1 += r * x;
+                s2 += r * z;
+            }
+            *o1 += self.a1 * s1;
+            *o2 += self.a2 * s2;
+        }
     }
 }
 
@@ -213,55 +317,33 @@ fn cm_fixed<const R: usize>(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
     *out = acc;
 }
 
-/// [`mat_vec`] for a small block (fully unrolled for up to 6×6).
+/// [`mat_vec`] for a small block (fully unrolled for up to 6×6). The shape is dispatched by
+/// two jump tables (rows, then columns), not a chain of comparisons on the pair: the
+/// structured products call this once per plant block, several times a sample.
 #[inline]
 pub fn block_mv(m: &[f64], x: &[f64], out: &mut [f64]) {
-    macro_rules! arms {
-        ($(($r:literal, $c:literal)),*) => {
-            match (out.len(), x.len()) {
-                $( ($r, $c) => return mv_fixed::<$r, $c>(m, x, out), )*
+    macro_rules! cols {
+        ($r:literal) => {
+            match x.len() {
+                1 => return mv_fixed::<$r, 1>(m, x, out),
+                2 => return mv_fixed::<$r, 2>(m, x, out),
+                3 => return mv_fixed::<$r, 3>(m, x, out),
+                4 => return mv_fixed::<$r, 4>(m, x, out),
+                5 => return mv_fixed::<$r, 5>(m, x, out),
+                6 => return mv_fixed::<$r, 6>(m, x, out),
                 _ => {}
             }
         };
     }
-    arms!(
-        (1, 1),
-        (1, 2),
-        (1, 3),
-        (1, 4),
-        (1, 5),
-        (1, 6),
-        (2, 1),
-        (2, 2),
-        (2, 3),
-        (2, 4),
-        (2, 5),
-        (2, 6),
-        (3, 1),
-        (3, 2),
-        (3, 3),
-        (3, 4),
-        (3, 5),
-        (3, 6),
-        (4, 1),
-        (4, 2),
-        (4, 3),
-        (4, 4),
-        (4, 5),
-        (4, 6),
-        (5, 1),
-        (5, 2),
-        (5, 3),
-        (5, 4),
-        (5, 5),
-        (5, 6),
-        (6, 1),
-        (6, 2),
-        (6, 3),
-        (6, 4),
-        (6, 5),
-        (6, 6)
-    );
+    match out.len() {
+        1 => cols!(1),
+        2 => cols!(2),
+        3 => cols!(3),
+        4 => cols!(4),
+        5 => cols!(5),
+        6 => cols!(6),
+        _ => {}
+    }
     mat_vec(m, x, out)
 }
 

@@ -576,8 +576,9 @@ pub struct FiniteTimeState {
     /// s of the previous sample, and its change.
     s_prev: Vec<f64>,
     ds: Vec<f64>,
-    /// The input of the exact update (n̄) and `C r̂` (p̄).
+    /// The inputs of the exact updates of x̃ and r̂ (n̄ each) and `C r̂` (p̄).
     w: Vec<f64>,
+    w_r: Vec<f64>,
     c_rhat: Vec<f64>,
     zoh: ZohScratch,
 }
@@ -606,6 +607,7 @@ impl FiniteTime {
             s_prev: vec![0.0; m],
             ds: vec![0.0; m],
             w: vec![0.0; n],
+            w_r: vec![0.0; n],
             c_rhat: vec![0.0; p],
             zoh: ZohScratch::new(n, m),
         }
@@ -709,7 +711,16 @@ impl FiniteTime {
         x_tilde: &mut [f64],
     ) {
         fs.w.copy_from_slice(f_o);
-        l_op.apply_acc(1.0, ey, &mut fs.w);
+        // Without the dense update, r̂'s input `−L C r̂` is formed here too: one pass over L
+        // for both products (L is n̄×p̄, the largest operator of the step).
+        let fused = self.dense.is_none() && fs.window.is_some();
+        if fused {
+            plant.c_into(&fs.rhat, &mut fs.c_rhat);
+            fs.w_r.iter_mut().for_each(|v| *v = 0.0);
+            l_op.apply_acc2(1.0, ey, &mut fs.w, -1.0, &fs.c_rhat, &mut fs.w_r);
+        } else {
+            l_op.apply_acc(1.0, ey, &mut fs.w);
+        }
         let zoh = &mut fs.zoh;
         match &self.dense {
             Some(d) => {
@@ -736,12 +747,7 @@ impl FiniteTime {
                 }
             }
             // Φ r̂ = the update with w = −L C r̂.
-            None => {
-                plant.c_into(&fs.rhat, &mut fs.c_rhat);
-                fs.w.iter_mut().for_each(|v| *v = 0.0);
-                l_op.apply_acc(-1.0, &fs.c_rhat, &mut fs.w);
-                zoh_advance(plant, self.taylor, dt, &mut fs.rhat, &fs.w, zoh);
-            }
+            None => zoh_advance(plant, self.taylor, dt, &mut fs.rhat, &fs.w_r, zoh),
         }
     }
 }
