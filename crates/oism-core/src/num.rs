@@ -149,19 +149,80 @@ impl DenseOp {
             #[cfg(not(feature = "std"))]
             return mat_vec_acc(alpha, &self.v, x, out);
         }
-        macro_rules! arms {
-            ($($r:literal),*) => {
-                match out.len() {
-                    $( $r => return cm_fixed::<$r>(alpha, &self.v, x, out), )*
-                    _ => {}
-                }
-            };
-        }
-        arms!(
-            1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
-            25, 26, 27, 28, 29, 30, 31, 32
-        );
-        cm_mat_vec_acc(alpha, &self.v, x, out)
+        // The column form compiled for the CPU's widest SIMD too (plain multiplies and adds,
+        // never fused: the same rounding as the SSE2 build, only more rows per instruction).
+        #[cfg(feature = "std")]
+        return self.arch.dispatch(ColumnForm {
+            alpha,
+            m: &self.v,
+            x,
+            out,
+        });
+        #[cfg(not(feature = "std"))]
+        column_form(alpha, &self.v, x, out)
+    }
+}
+
+/// `out += alpha · M x` for a column-major M, with the row count fixed below 33 rows.
+#[inline(always)]
+fn column_form(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
+    macro_rules! arms {
+        ($($r:literal),*) => {
+            match out.len() {
+                $( $r => return cm_fixed::<$r>(alpha, m, x, out), )*
+                _ => {}
+            }
+        };
+    }
+    arms!(
+        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+        26, 27, 28, 29, 30, 31, 32
+    );
+    cm_mat_vec_acc(alpha, m, x, out)
+}
+
+#[cfg(feature = "std")]
+struct ColumnForm<'a> {
+    alpha: f64,
+    m: &'a [f64],
+    x: &'a [f64],
+    out: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for ColumnForm<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        column_form(self.alpha, self.m, self.x, self.out)
+    }
+}
+
+/// [`mat_vec_acc`] (row dot products with four partial sums) compiled for the CPU's widest
+/// SIMD at run time: the same operations in the same order (no fused multiply-adds), so the
+/// same result as the SSE2 build and the firmware kernel.
+#[inline]
+pub fn mat_vec_acc_wide(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
+    #[cfg(feature = "std")]
+    return pulp::Arch::new().dispatch(RowForm { alpha, m, x, out });
+    #[cfg(not(feature = "std"))]
+    mat_vec_acc(alpha, m, x, out)
+}
+
+#[cfg(feature = "std")]
+struct RowForm<'a> {
+    alpha: f64,
+    m: &'a [f64],
+    x: &'a [f64],
+    out: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for RowForm<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        crate::embedded::real::mat_vec_acc(self.alpha, self.m, self.x, self.out)
     }
 }
 
@@ -348,7 +409,7 @@ pub fn block_mv(m: &[f64], x: &[f64], out: &mut [f64]) {
 }
 
 #[inline(always)]
-fn mv_fixed<const R: usize, const C: usize>(m: &[f64], x: &[f64], out: &mut [f64]) {
+pub(crate) fn mv_fixed<const R: usize, const C: usize>(m: &[f64], x: &[f64], out: &mut [f64]) {
     let m: &[[f64; C]; R] = m[..R * C]
         .as_chunks::<C>()
         .0

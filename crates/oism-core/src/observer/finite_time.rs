@@ -330,6 +330,110 @@ pub struct FiniteTime {
     /// Below [`DENSE_BELOW`] states: `e^{Ã dt} − I`, `Γ` and `Φ − I` as dense operators (n̄² each, fewer
     /// multiply-adds than q + 1 structured products there), built from the same kernel.
     pub(crate) dense: Option<DenseUpdate>,
+    /// The plants' A blocks for the structured `Ã` products of the update (without `dense`).
+    blocks: Blocks,
+}
+
+/// The block-diagonal A of the stacked plant, row-major blocks back to back, for the `Ã`
+/// products of the exact update: the products of [`StackedPlant::a_tilde_into`] (the same
+/// operations in the same order), with the shape dispatched once per product when every
+/// plant has the same size (not once per block), and two vectors per pass (x̃ and r̂).
+#[derive(Debug, Clone)]
+struct Blocks {
+    a: Vec<f64>,
+    off: Vec<usize>,
+    /// n_a when every plant has n_a ≤ 6 states (0 otherwise).
+    uniform: usize,
+}
+
+impl Blocks {
+    fn new(plant: &StackedPlant) -> Self {
+        let mut a = Vec::new();
+        for b in plant.blocks() {
+            a.extend(num::row_major(&b.a));
+        }
+        let off = plant.x_offsets().to_vec();
+        let na = off.get(1).copied().unwrap_or(0);
+        let uniform = if na <= 6 && off.windows(2).all(|w| w[1] - w[0] == na) {
+            na
+        } else {
+            0
+        };
+        Blocks { a, off, uniform }
+    }
+
+    /// `out = A x` (and `out2 = A x2`).
+    #[inline]
+    fn a_into(&self, x: &[f64], out: &mut [f64], two: Option<(&[f64], &mut [f64])>) {
+        #[inline(always)]
+        fn uni<const NA: usize>(
+            a: &[f64],
+            x: &[f64],
+            out: &mut [f64],
+            two: Option<(&[f64], &mut [f64])>,
+        ) {
+            let blocks = a.chunks_exact(NA * NA).zip(x.chunks_exact(NA));
+            match two {
+                None => {
+                    for ((blk, xb), ob) in blocks.zip(out.chunks_exact_mut(NA)) {
+                        num::mv_fixed::<NA, NA>(blk, xb, ob);
+                    }
+                }
+                Some((x2, out2)) => {
+                    let seconds = x2.chunks_exact(NA).zip(out2.chunks_exact_mut(NA));
+                    for (((blk, xb), ob), (xb2, ob2)) in
+                        blocks.zip(out.chunks_exact_mut(NA)).zip(seconds)
+                    {
+                        num::mv_fixed::<NA, NA>(blk, xb, ob);
+                        num::mv_fixed::<NA, NA>(blk, xb2, ob2);
+                    }
+                }
+            }
+        }
+        match self.uniform {
+            1 => return uni::<1>(&self.a, x, out, two),
+            2 => return uni::<2>(&self.a, x, out, two),
+            3 => return uni::<3>(&self.a, x, out, two),
+            4 => return uni::<4>(&self.a, x, out, two),
+            5 => return uni::<5>(&self.a, x, out, two),
+            6 => return uni::<6>(&self.a, x, out, two),
+            _ => {}
+        }
+        let mut at = 0;
+        let mut two = two;
+        for w in self.off.windows(2) {
+            let (o, e) = (w[0], w[1]);
+            let blk = &self.a[at..at + (e - o) * (e - o)];
+            num::block_mv(blk, &x[o..e], &mut out[o..e]);
+            if let Some((x2, out2)) = two.as_mut() {
+                num::block_mv(blk, &x2[o..e], &mut out2[o..e]);
+            }
+            at += (e - o) * (e - o);
+        }
+    }
+
+    /// `out = Ã x = A x − B (G C (A x))` as [`StackedPlant::a_tilde_into`] (`ms`: m).
+    #[inline]
+    fn a_tilde_into(&self, plant: &StackedPlant, x: &[f64], out: &mut [f64], ms: &mut [f64]) {
+        self.a_into(x, out, None);
+        plant.gc_into(out, ms);
+        plant.sub_b(ms, out);
+    }
+
+    /// [`Self::a_tilde_into`] for two vectors in one pass over the blocks.
+    #[inline]
+    fn a_tilde_into2(
+        &self,
+        plant: &StackedPlant,
+        (x, out, ms): (&[f64], &mut [f64], &mut [f64]),
+        (x2, out2, ms2): (&[f64], &mut [f64], &mut [f64]),
+    ) {
+        self.a_into(x, out, Some((x2, &mut *out2)));
+        plant.gc_into(out, ms);
+        plant.sub_b(ms, out);
+        plant.gc_into(out2, ms2);
+        plant.sub_b(ms2, out2);
+    }
 }
 
 /// States below which the exact update runs as dense products.
@@ -399,6 +503,7 @@ impl FiniteTime {
             taylor: model.taylor,
             bound,
             p: plant.p(),
+            blocks: Blocks::new(plant),
             hold: num::DenseOp::new(&model.hold),
             dense: (plant.n() < DENSE_BELOW).then(|| {
                 // e^{Ã dt} and Γ column by column from the kernel (w = 0, then x = 0, w = e_i).
@@ -508,7 +613,7 @@ impl FiniteTime {
                 continue;
             }
             let a = &mut acc[i * n..(i + 1) * n];
-            num::mat_vec_acc(1.0, &w.blocks[k / d], ey, a);
+            num::mat_vec_acc_wide(1.0, &w.blocks[k / d], ey, a);
             if k == kw {
                 rhat.copy_from_slice(a);
                 done = Some(i);
@@ -523,12 +628,12 @@ impl FiniteTime {
         if clock.at_point {
             if clock.point == 0 && k > 0 {
                 // The end of a period: finish it, then start the next.
-                num::mat_vec_acc(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
+                num::mat_vec_acc_wide(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
                 rhat.copy_from_slice(a);
                 a.iter_mut().for_each(|v| *v = 0.0);
                 done = Some(i);
             }
-            num::mat_vec_acc(1.0, &w.blocks[clock.point], ey, a);
+            num::mat_vec_acc_wide(1.0, &w.blocks[clock.point], ey, a);
         }
         clock.tick(w.spec.spacing, w.blocks.len() - 1);
         done
@@ -581,6 +686,7 @@ pub struct FiniteTimeState {
     w_r: Vec<f64>,
     c_rhat: Vec<f64>,
     zoh: ZohScratch,
+    zoh_r: ZohScratch,
 }
 
 impl FiniteTimeState {
@@ -610,6 +716,7 @@ impl FiniteTime {
             w_r: vec![0.0; n],
             c_rhat: vec![0.0; p],
             zoh: ZohScratch::new(n, m),
+            zoh_r: ZohScratch::new(n, m),
         }
     }
 
@@ -732,7 +839,13 @@ impl FiniteTime {
                     *x += v;
                 }
             }
-            None => zoh_advance(plant, self.taylor, dt, x_tilde, &fs.w, zoh),
+            // x̃ and r̂ (Φ r̂ = the update with w = −L C r̂) in one pass over the blocks.
+            None if fused => {
+                let (x2, w2, s2) = (&mut fs.rhat[..], &fs.w_r[..], &mut fs.zoh_r);
+                self.zoh_advance2(plant, dt, (x_tilde, &fs.w, zoh), (x2, w2, s2));
+                return;
+            }
+            None => self.zoh_advance(plant, dt, x_tilde, &fs.w, zoh),
         }
         if fs.window.is_none() {
             return;
@@ -747,7 +860,67 @@ impl FiniteTime {
                 }
             }
             // Φ r̂ = the update with w = −L C r̂.
-            None => zoh_advance(plant, self.taylor, dt, &mut fs.rhat, &fs.w_r, zoh),
+            None => unreachable!("the structured update of r̂ runs with x̃'s"),
+        }
+    }
+}
+
+impl FiniteTime {
+    /// [`zoh_advance`] with the blocks' products (the same operations in the same order).
+    #[inline]
+    fn zoh_advance(&self, plant: &StackedPlant, dt: f64, x: &mut [f64], w: &[f64], s: &mut ZohScratch) {
+        let bl = &self.blocks;
+        bl.a_tilde_into(plant, x, &mut s.v, &mut s.m);
+        for (v, wi) in s.v.iter_mut().zip(w) {
+            *v += wi;
+        }
+        s.acc.copy_from_slice(&s.v);
+        for j in (1..=self.taylor).rev() {
+            let c = dt / (j + 1) as f64;
+            bl.a_tilde_into(plant, &s.acc, &mut s.prod, &mut s.m);
+            for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
+                *a = v + c * pr;
+            }
+        }
+        for (xi, a) in x.iter_mut().zip(&s.acc) {
+            *xi += dt * a;
+        }
+    }
+
+    /// [`Self::zoh_advance`] of two vectors with their inputs, the Horner steps in lockstep.
+    #[inline]
+    fn zoh_advance2(
+        &self,
+        plant: &StackedPlant,
+        dt: f64,
+        (x, w, s): (&mut [f64], &[f64], &mut ZohScratch),
+        (x2, w2, s2): (&mut [f64], &[f64], &mut ZohScratch),
+    ) {
+        let bl = &self.blocks;
+        bl.a_tilde_into2(plant, (x, &mut s.v, &mut s.m), (x2, &mut s2.v, &mut s2.m));
+        for (s, w) in [(&mut *s, w), (&mut *s2, w2)] {
+            for (v, wi) in s.v.iter_mut().zip(w) {
+                *v += wi;
+            }
+            s.acc.copy_from_slice(&s.v);
+        }
+        for j in (1..=self.taylor).rev() {
+            let c = dt / (j + 1) as f64;
+            bl.a_tilde_into2(
+                plant,
+                (&s.acc, &mut s.prod, &mut s.m),
+                (&s2.acc, &mut s2.prod, &mut s2.m),
+            );
+            for s in [&mut *s, &mut *s2] {
+                for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
+                    *a = v + c * pr;
+                }
+            }
+        }
+        for (x, s) in [(x, &*s), (x2, &*s2)] {
+            for (xi, a) in x.iter_mut().zip(&s.acc) {
+                *xi += dt * a;
+            }
         }
     }
 }
