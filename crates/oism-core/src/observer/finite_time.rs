@@ -332,6 +332,9 @@ pub struct FiniteTime {
     pub(crate) dense: Option<DenseUpdate>,
     /// The plants' A blocks for the structured `Ã` products of the update (without `dense`).
     blocks: Blocks,
+    /// Below [`DENSE_BELOW`] states: C (p̄×n̄) as one column-form product (the blocks' sums with
+    /// exact zeros between them: the same numbers, one call instead of one per plant).
+    c_op: Option<num::DenseOp>,
 }
 
 /// The block-diagonal A of the stacked plant, row-major blocks back to back, for the `Ã`
@@ -504,6 +507,7 @@ impl FiniteTime {
             bound,
             p: plant.p(),
             blocks: Blocks::new(plant),
+            c_op: (plant.n() < DENSE_BELOW).then(|| num::DenseOp::new(&plant.c_dense())),
             hold: num::DenseOp::new(&model.hold),
             dense: (plant.n() < DENSE_BELOW).then(|| {
                 // e^{Ã dt} and Γ column by column from the kernel (w = 0, then x = 0, w = e_i).
@@ -606,8 +610,19 @@ impl FiniteTime {
         let n = rhat.len();
         let ey = &ey[..self.p];
         let mut done = None;
-        // The early windows: only while k ≤ K_i (a comparison first, the division after).
-        for (i, w) in self.windows.iter().enumerate().take(nw.saturating_sub(1)) {
+        // The early windows: only while k ≤ K_i (a comparison first, the division after);
+        // the windows lengthen, so those already past stay past (skipped for good).
+        let early = nw.saturating_sub(1);
+        while clock.first < early && self.windows[clock.first].spec.window < k {
+            clock.first += 1;
+        }
+        let live = self
+            .windows
+            .iter()
+            .enumerate()
+            .take(early)
+            .skip(clock.first);
+        for (i, w) in live {
             let (kw, d) = (w.spec.window, w.spec.spacing);
             if k > kw || !k.is_multiple_of(d) {
                 continue;
@@ -647,6 +662,8 @@ struct PeriodClock {
     sub: usize,
     /// The last sample accumulated was one of the last window's points.
     at_point: bool,
+    /// The first early window not yet past.
+    first: usize,
 }
 
 impl PeriodClock {
@@ -782,7 +799,7 @@ impl FiniteTime {
         // last window's points (every Δ samples).
         let tol = self.residual_tol(cur);
         if tol.is_finite() && fs.clock.at_point {
-            plant.c_into(&fs.rhat, &mut fs.c_rhat);
+            self.c_into(plant, &fs.rhat, &mut fs.c_rhat);
             let res: f64 = fs
                 .c_rhat
                 .iter()
@@ -866,9 +883,28 @@ impl FiniteTime {
 }
 
 impl FiniteTime {
+    /// `out = C x` (p̄).
+    #[inline]
+    pub(crate) fn c_into(&self, plant: &StackedPlant, x: &[f64], out: &mut [f64]) {
+        match &self.c_op {
+            Some(c) => {
+                out.iter_mut().for_each(|v| *v = 0.0);
+                c.apply_acc(1.0, x, out);
+            }
+            None => plant.c_into(x, out),
+        }
+    }
+
     /// [`zoh_advance`] with the blocks' products (the same operations in the same order).
     #[inline]
-    fn zoh_advance(&self, plant: &StackedPlant, dt: f64, x: &mut [f64], w: &[f64], s: &mut ZohScratch) {
+    fn zoh_advance(
+        &self,
+        plant: &StackedPlant,
+        dt: f64,
+        x: &mut [f64],
+        w: &[f64],
+        s: &mut ZohScratch,
+    ) {
         let bl = &self.blocks;
         bl.a_tilde_into(plant, x, &mut s.v, &mut s.m);
         for (v, wi) in s.v.iter_mut().zip(w) {

@@ -552,7 +552,12 @@ impl Observer {
         x_hat_o: &mut DVector<f64>,
     ) {
         let p = plant.p();
-        plant.c_into(st.x_tilde.as_slice(), st.ey.as_mut_slice());
+        match &self.estimator {
+            Estimator::FiniteTime(ft) => {
+                ft.c_into(plant, st.x_tilde.as_slice(), st.ey.as_mut_slice())
+            }
+            _ => plant.c_into(st.x_tilde.as_slice(), st.ey.as_mut_slice()),
+        }
         for (e, y) in st.ey.as_mut_slice().iter_mut().zip(y_o.as_slice()) {
             *e = y - *e;
         }
