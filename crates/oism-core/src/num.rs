@@ -222,7 +222,73 @@ impl pulp::WithSimd for RowForm<'_> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        crate::embedded::real::mat_vec_acc(self.alpha, self.m, self.x, self.out)
+        let c = self.x.len();
+        if c == 1 {
+            return crate::embedded::real::mat_vec_acc(self.alpha, self.m, self.x, self.out);
+        }
+        for (o, row) in self.out.iter_mut().zip(self.m.chunks_exact(c)) {
+            *o += self.alpha * dot_inline(row, self.x);
+        }
+    }
+}
+
+/// [`dot`] forced inline (so that it is compiled for the SIMD of the caller's dispatch): the
+/// same four partial sums from 8 terms on, combined in the same order.
+#[cfg(feature = "std")]
+#[inline(always)]
+fn dot_inline(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    if n < 8 {
+        let mut s = 0.0;
+        for i in 0..n {
+            s += a[i] * b[i];
+        }
+        return s;
+    }
+    let mut s = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        s[0] += x[0] * y[0];
+        s[1] += x[1] * y[1];
+        s[2] += x[2] * y[2];
+        s[3] += x[3] * y[3];
+    }
+    let mut r = (s[0] + s[2]) + (s[1] + s[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        r += *x * *y;
+    }
+    r
+}
+
+/// `out = M x` (row-major M, as [`mat_vec`]) compiled for the CPU's widest SIMD at run time
+/// (the same operations in the same order).
+#[inline]
+pub fn mat_vec_wide(m: &[f64], x: &[f64], out: &mut [f64]) {
+    #[cfg(feature = "std")]
+    if x.len() > 1 {
+        return pulp::Arch::new().dispatch(RowsInto { m, x, out });
+    }
+    mat_vec(m, x, out)
+}
+
+#[cfg(feature = "std")]
+struct RowsInto<'a> {
+    m: &'a [f64],
+    x: &'a [f64],
+    out: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for RowsInto<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let c = self.x.len();
+        for (o, row) in self.out.iter_mut().zip(self.m.chunks_exact(c)) {
+            *o = dot_inline(row, self.x);
+        }
     }
 }
 

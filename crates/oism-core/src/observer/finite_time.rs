@@ -347,6 +347,8 @@ struct Blocks {
     off: Vec<usize>,
     /// n_a when every plant has n_a ≤ 6 states (0 otherwise).
     uniform: usize,
+    /// G C row-major (m×n̄), for `G C (A x)` in the SIMD dispatch.
+    gc: Vec<f64>,
 }
 
 impl Blocks {
@@ -362,7 +364,13 @@ impl Blocks {
         } else {
             0
         };
-        Blocks { a, off, uniform }
+        let gc = num::row_major(plant.gc());
+        Blocks {
+            a,
+            off,
+            uniform,
+            gc,
+        }
     }
 
     /// `out = A x` (and `out2 = A x2`).
@@ -419,7 +427,7 @@ impl Blocks {
     #[inline]
     fn a_tilde_into(&self, plant: &StackedPlant, x: &[f64], out: &mut [f64], ms: &mut [f64]) {
         self.a_into(x, out, None);
-        plant.gc_into(out, ms);
+        num::mat_vec_wide(&self.gc, out, ms);
         plant.sub_b(ms, out);
     }
 
@@ -432,9 +440,9 @@ impl Blocks {
         (x2, out2, ms2): (&[f64], &mut [f64], &mut [f64]),
     ) {
         self.a_into(x, out, Some((x2, &mut *out2)));
-        plant.gc_into(out, ms);
+        num::mat_vec_wide(&self.gc, out, ms);
         plant.sub_b(ms, out);
-        plant.gc_into(out2, ms2);
+        num::mat_vec_wide(&self.gc, out2, ms2);
         plant.sub_b(ms2, out2);
     }
 }
@@ -1011,6 +1019,74 @@ fn zoh_psi(plant: &StackedPlant, q: usize, dt: f64, x: &[f64], w: &[f64], s: &mu
         plant.a_tilde_into(&s.acc, &mut s.prod, &mut s.m);
         for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
             *a = v + c * pr;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::PlantBlocks;
+
+    /// Plants of `sizes` states each (2 outputs, 1 input), deterministic entries.
+    fn plant(sizes: &[usize]) -> StackedPlant {
+        let mut seed = 1u64;
+        let mut r = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let blocks = sizes
+            .iter()
+            .map(|&n| PlantBlocks {
+                a: DMatrix::from_fn(n, n, |_, _| r()),
+                b: DMatrix::from_fn(n, 1, |i, _| if i + 1 == n { 1.0 + r() } else { 0.1 * r() }),
+                c: DMatrix::from_fn(2, n, |_, _| r()),
+            })
+            .collect();
+        StackedPlant::new(blocks).unwrap()
+    }
+
+    fn ramp(n: usize, f: f64) -> Vec<f64> {
+        (0..n).map(|i| ((i as f64 + 1.0) * f).sin()).collect()
+    }
+
+    /// The step's own products give the plant's numbers bit for bit: the blocks' Ã products
+    /// (one vector and two, uniform and mixed sizes, above and below 32 states), C as one
+    /// column-form product, and the two-vector pass over L.
+    #[test]
+    fn the_step_kernels_equal_the_plants_products_bit_for_bit() {
+        for sizes in [vec![4; 10], vec![3, 4, 2, 5], vec![7, 3], vec![2; 20]] {
+            let pl = plant(&sizes);
+            let (n, p) = (pl.n(), pl.p());
+            let bl = Blocks::new(&pl);
+            let (x, x2) = (ramp(n, 0.7), ramp(n, 1.3));
+            let (mut want, mut want2, mut ms) = (vec![0.0; n], vec![0.0; n], vec![0.0; 1]);
+            pl.a_tilde_into(&x, &mut want, &mut ms);
+            pl.a_tilde_into(&x2, &mut want2, &mut ms);
+            let (mut got, mut got2, mut ms2) = (vec![0.0; n], vec![0.0; n], vec![0.0; 1]);
+            bl.a_tilde_into(&pl, &x, &mut got, &mut ms);
+            assert_eq!(got, want, "{sizes:?}");
+            got.iter_mut().for_each(|v| *v = 0.0);
+            bl.a_tilde_into2(&pl, (&x, &mut got, &mut ms), (&x2, &mut got2, &mut ms2));
+            assert_eq!((&got, &got2), (&want, &want2), "{sizes:?}");
+            if n < DENSE_BELOW {
+                let c = num::DenseOp::new(&pl.c_dense());
+                let (mut want, mut got) = (vec![0.0; p], vec![0.0; p]);
+                pl.c_into(&x, &mut want);
+                c.apply_acc(1.0, &x, &mut got);
+                assert_eq!(got, want, "{sizes:?}");
+            }
+            let l = DMatrix::from_fn(n, p, |i, j| ((i * 3 + j) as f64 * 0.37).cos());
+            let op = num::DenseOp::new(&l);
+            let (e, c) = (ramp(p, 0.9), ramp(p, 0.4));
+            let (mut w, mut wr) = (ramp(n, 0.2), vec![0.0; n]);
+            let (mut w1, mut wr1) = (w.clone(), wr.clone());
+            op.apply_acc(1.0, &e, &mut w1);
+            op.apply_acc(-1.0, &c, &mut wr1);
+            op.apply_acc2(1.0, &e, &mut w, -1.0, &c, &mut wr);
+            assert_eq!((w, wr), (w1, wr1), "{sizes:?}");
         }
     }
 }
