@@ -264,7 +264,7 @@ enum Estimator {
     /// Levant's differentiator.
     Differentiator(Differentiator),
     /// The finite-time estimator.
-    FiniteTime(FiniteTime),
+    FiniteTime(alloc::boxed::Box<FiniteTime>),
 }
 
 /// The observer's state and preallocated work space: the Luenberger prior's, and the
@@ -295,7 +295,7 @@ enum EstimatorState {
     UnitVector(HierarchyState),
     SuperTwisting(SuperTwistingState),
     Differentiator(DifferentiatorState),
-    FiniteTime(FiniteTimeState),
+    FiniteTime(alloc::boxed::Box<FiniteTimeState>),
 }
 
 impl ObserverState {
@@ -419,13 +419,15 @@ impl Observer {
             Injection::Differentiator { lipschitz, lambda } => {
                 Estimator::Differentiator(Differentiator::new(lipschitz.clone(), lambda, l))
             }
-            Injection::FiniteTime { windows, bound } => Estimator::FiniteTime(FiniteTime::new(
-                plant,
-                &config.l_gain,
-                dt,
-                windows,
-                bound.clone(),
-            )?),
+            Injection::FiniteTime { windows, bound } => {
+                Estimator::FiniteTime(alloc::boxed::Box::new(FiniteTime::new(
+                    plant,
+                    &config.l_gain,
+                    dt,
+                    windows,
+                    bound.clone(),
+                )?))
+            }
         };
         let apply = match &config.injection {
             Injection::Differentiator { .. } | Injection::FiniteTime { .. } => None,
@@ -513,7 +515,9 @@ impl Observer {
             Estimator::Differentiator(d) => {
                 EstimatorState::Differentiator(d.state(plant, y0, x_tilde0))
             }
-            Estimator::FiniteTime(f) => EstimatorState::FiniteTime(f.state(n, p, m)),
+            Estimator::FiniteTime(f) => {
+                EstimatorState::FiniteTime(alloc::boxed::Box::new(f.state(n, p, m)))
+            }
         };
         ObserverState {
             x_tilde: x_tilde0.clone(),
