@@ -150,15 +150,17 @@ impl DenseOp {
             return mat_vec_acc(alpha, &self.v, x, out);
         }
         // The column form compiled for the CPU's widest SIMD too (plain multiplies and adds,
-        // never fused: the same rounding as the SSE2 build, only more rows per instruction).
+        // never fused: the same rounding as the SSE2 build, only more rows per instruction);
+        // a single column costs less than the dispatch.
         #[cfg(feature = "std")]
-        return self.arch.dispatch(ColumnForm {
-            alpha,
-            m: &self.v,
-            x,
-            out,
-        });
-        #[cfg(not(feature = "std"))]
+        if x.len() > 1 {
+            return self.arch.dispatch(ColumnForm {
+                alpha,
+                m: &self.v,
+                x,
+                out,
+            });
+        }
         column_form(alpha, &self.v, x, out)
     }
 }
