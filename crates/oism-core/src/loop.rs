@@ -198,10 +198,15 @@ impl Controller {
             // Cubic Hermite in t of the rows and their slopes: four dot products per input.
             let c = crate::schedule::hermite_weights(w, tab.h);
             let (da, db) = (tab.slope_row(i0), tab.slope_row(i0 + 1));
-            let lin = |r: &[f64], i: usize| num::dot(&r[i * n..(i + 1) * n], x) + r[m * n + i];
             for i in 0..m {
-                out[i] =
-                    -(c[0] * lin(a, i) + c[1] * lin(b, i) + c[2] * lin(da, i) + c[3] * lin(db, i));
+                // The four rows' dot products in one pass over x̂ (each exactly `num::dot`).
+                let (j0, j1) = (i * n, (i + 1) * n);
+                let rows = [&a[j0..j1], &b[j0..j1], &da[j0..j1], &db[j0..j1]];
+                let d = num::dot4(rows, x);
+                let k = m * n + i;
+                let (la, lb) = (d[0] + a[k], d[1] + b[k]);
+                let (lda, ldb) = (d[2] + da[k], d[3] + db[k]);
+                out[i] = -(c[0] * la + c[1] * lb + c[2] * lda + c[3] * ldb);
             }
             return;
         }

@@ -42,6 +42,41 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     crate::embedded::real::dot(a, b)
 }
 
+/// `[r_0 · x, r_1 · x, r_2 · x, r_3 · x]` in one pass over x, each exactly [`dot`] (the same
+/// four partial sums from 8 terms on, combined in the same order).
+#[inline]
+pub fn dot4(r: [&[f64]; 4], x: &[f64]) -> [f64; 4] {
+    let n = x.len();
+    let r = r.map(|v| &v[..n]);
+    let mut out = [0.0; 4];
+    if n < 8 {
+        for (o, v) in out.iter_mut().zip(r) {
+            for i in 0..n {
+                *o += v[i] * x[i];
+            }
+        }
+        return out;
+    }
+    let mut s = [[0.0; 4]; 4];
+    let full = n / 4 * 4;
+    for j in (0..full).step_by(4) {
+        for (sk, v) in s.iter_mut().zip(r) {
+            sk[0] += v[j] * x[j];
+            sk[1] += v[j + 1] * x[j + 1];
+            sk[2] += v[j + 2] * x[j + 2];
+            sk[3] += v[j + 3] * x[j + 3];
+        }
+    }
+    for ((o, sk), v) in out.iter_mut().zip(s).zip(r) {
+        let mut t = (sk[0] + sk[2]) + (sk[1] + sk[3]);
+        for i in full..n {
+            t += v[i] * x[i];
+        }
+        *o = t;
+    }
+    out
+}
+
 /// `out = M x` for a row-major M with `x.len()` columns (`out.len()` rows).
 #[inline]
 pub fn mat_vec(m: &[f64], x: &[f64], out: &mut [f64]) {
