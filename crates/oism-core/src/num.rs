@@ -42,6 +42,41 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     crate::embedded::real::dot(a, b)
 }
 
+/// `[r_0 · x, r_1 · x, r_2 · x, r_3 · x]` in one pass over x, each exactly [`dot`] (the same
+/// four partial sums from 8 terms on, combined in the same order).
+#[inline]
+pub fn dot4(r: [&[f64]; 4], x: &[f64]) -> [f64; 4] {
+    let n = x.len();
+    let r = r.map(|v| &v[..n]);
+    let mut out = [0.0; 4];
+    if n < 8 {
+        for (o, v) in out.iter_mut().zip(r) {
+            for i in 0..n {
+                *o += v[i] * x[i];
+            }
+        }
+        return out;
+    }
+    let mut s = [[0.0; 4]; 4];
+    let full = n / 4 * 4;
+    for j in (0..full).step_by(4) {
+        for (sk, v) in s.iter_mut().zip(r) {
+            sk[0] += v[j] * x[j];
+            sk[1] += v[j + 1] * x[j + 1];
+            sk[2] += v[j + 2] * x[j + 2];
+            sk[3] += v[j + 3] * x[j + 3];
+        }
+    }
+    for ((o, sk), v) in out.iter_mut().zip(s).zip(r) {
+        let mut t = (sk[0] + sk[2]) + (sk[1] + sk[3]);
+        for i in full..n {
+            t += v[i] * x[i];
+        }
+        *o = t;
+    }
+    out
+}
+
 /// `out = M x` for a row-major M with `x.len()` columns (`out.len()` rows).
 #[inline]
 pub fn mat_vec(m: &[f64], x: &[f64], out: &mut [f64]) {
@@ -126,6 +161,17 @@ impl DenseOp {
     /// `out += alpha · M x`.
     #[inline]
     pub fn apply_acc(&self, alpha: f64, x: &[f64], out: &mut [f64]) {
+        #[cfg(feature = "std")]
+        if !self.by_columns && x.len() == 1 {
+            // One column (B, C B, Ã B, J for m = 1): what the SIMD row form below computes for
+            // each row, `o += α (0 + M_i0 x_0)`, without a reduction per row (vectorises across
+            // rows).
+            let x0 = x[0];
+            for (o, mv) in out.iter_mut().zip(&self.v) {
+                *o += alpha * (0.0 + mv * x0);
+            }
+            return;
+        }
         if !self.by_columns {
             // Large products (the O(n̄ p̄) ones): compiled for the CPU's widest SIMD at run time.
             #[cfg(feature = "std")]
@@ -138,19 +184,241 @@ impl DenseOp {
             #[cfg(not(feature = "std"))]
             return mat_vec_acc(alpha, &self.v, x, out);
         }
-        macro_rules! arms {
-            ($($r:literal),*) => {
-                match out.len() {
-                    $( $r => return cm_fixed::<$r>(alpha, &self.v, x, out), )*
-                    _ => {}
-                }
-            };
+        // The column form compiled for the CPU's widest SIMD too (plain multiplies and adds,
+        // never fused: the same rounding as the SSE2 build, only more rows per instruction);
+        // a single column costs less than the dispatch.
+        #[cfg(feature = "std")]
+        if x.len() > 1 {
+            return self.arch.dispatch(ColumnForm {
+                alpha,
+                m: &self.v,
+                x,
+                out,
+            });
         }
-        arms!(
-            1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
-            25, 26, 27, 28, 29, 30, 31, 32
-        );
-        cm_mat_vec_acc(alpha, &self.v, x, out)
+        column_form(alpha, &self.v, x, out)
+    }
+}
+
+/// `out += alpha · M x` for a column-major M, with the row count fixed below 33 rows.
+#[inline(always)]
+fn column_form(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
+    macro_rules! arms {
+        ($($r:literal),*) => {
+            match out.len() {
+                $( $r => return cm_fixed::<$r>(alpha, m, x, out), )*
+                _ => {}
+            }
+        };
+    }
+    arms!(
+        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+        26, 27, 28, 29, 30, 31, 32
+    );
+    cm_mat_vec_acc(alpha, m, x, out)
+}
+
+#[cfg(feature = "std")]
+struct ColumnForm<'a> {
+    alpha: f64,
+    m: &'a [f64],
+    x: &'a [f64],
+    out: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for ColumnForm<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        column_form(self.alpha, self.m, self.x, self.out)
+    }
+}
+
+/// [`mat_vec_acc`] (row dot products with four partial sums) compiled for the CPU's widest
+/// SIMD at run time: the same operations in the same order (no fused multiply-adds), so the
+/// same result as the SSE2 build and the firmware kernel.
+#[inline]
+pub fn mat_vec_acc_wide(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
+    #[cfg(feature = "std")]
+    return pulp::Arch::new().dispatch(RowForm { alpha, m, x, out });
+    #[cfg(not(feature = "std"))]
+    mat_vec_acc(alpha, m, x, out)
+}
+
+#[cfg(feature = "std")]
+struct RowForm<'a> {
+    alpha: f64,
+    m: &'a [f64],
+    x: &'a [f64],
+    out: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for RowForm<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let c = self.x.len();
+        if c == 1 {
+            return crate::embedded::real::mat_vec_acc(self.alpha, self.m, self.x, self.out);
+        }
+        for (o, row) in self.out.iter_mut().zip(self.m.chunks_exact(c)) {
+            *o += self.alpha * dot_inline(row, self.x);
+        }
+    }
+}
+
+/// [`dot`] forced inline (so that it is compiled for the SIMD of the caller's dispatch): the
+/// same four partial sums from 8 terms on, combined in the same order.
+#[cfg(feature = "std")]
+#[inline(always)]
+fn dot_inline(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    if n < 8 {
+        let mut s = 0.0;
+        for i in 0..n {
+            s += a[i] * b[i];
+        }
+        return s;
+    }
+    let mut s = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        s[0] += x[0] * y[0];
+        s[1] += x[1] * y[1];
+        s[2] += x[2] * y[2];
+        s[3] += x[3] * y[3];
+    }
+    let mut r = (s[0] + s[2]) + (s[1] + s[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        r += *x * *y;
+    }
+    r
+}
+
+/// `out = M x` (row-major M, as [`mat_vec`]) compiled for the CPU's widest SIMD at run time
+/// (the same operations in the same order).
+#[inline]
+pub fn mat_vec_wide(m: &[f64], x: &[f64], out: &mut [f64]) {
+    #[cfg(feature = "std")]
+    if x.len() > 1 {
+        return pulp::Arch::new().dispatch(RowsInto { m, x, out });
+    }
+    mat_vec(m, x, out)
+}
+
+#[cfg(feature = "std")]
+struct RowsInto<'a> {
+    m: &'a [f64],
+    x: &'a [f64],
+    out: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for RowsInto<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let c = self.x.len();
+        for (o, row) in self.out.iter_mut().zip(self.m.chunks_exact(c)) {
+            *o = dot_inline(row, self.x);
+        }
+    }
+}
+
+impl DenseOp {
+    /// `out1 += a1 · M x1` and `out2 += a2 · M x2` in one pass over M: each result is what
+    /// [`Self::apply_acc`] gives for it alone (the same operations in the same order), but a
+    /// large M is read once for both.
+    #[inline]
+    pub fn apply_acc2(
+        &self,
+        a1: f64,
+        x1: &[f64],
+        out1: &mut [f64],
+        a2: f64,
+        x2: &[f64],
+        out2: &mut [f64],
+    ) {
+        #[cfg(feature = "std")]
+        if !self.by_columns && x1.len() > 1 && x1.len() == x2.len() && out1.len() == out2.len() {
+            return self.arch.dispatch(SimdMatVecAcc2 {
+                a1,
+                a2,
+                m: &self.v,
+                x1,
+                x2,
+                out1,
+                out2,
+            });
+        }
+        self.apply_acc(a1, x1, out1);
+        self.apply_acc(a2, x2, out2);
+    }
+}
+
+/// [`SimdMatVecAcc`] for two vectors at once (each row read once; each dot product with the
+/// same accumulators in the same order as the one-vector kernel).
+#[cfg(feature = "std")]
+struct SimdMatVecAcc2<'a> {
+    a1: f64,
+    a2: f64,
+    m: &'a [f64],
+    x1: &'a [f64],
+    x2: &'a [f64],
+    out1: &'a mut [f64],
+    out2: &'a mut [f64],
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for SimdMatVecAcc2<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let c = self.x1.len();
+        let (xh, xt) = S::as_simd_f64s(self.x1);
+        let (zh, zt) = S::as_simd_f64s(self.x2);
+        let rows = self.m.chunks_exact(c);
+        for ((o1, o2), row) in self.out1.iter_mut().zip(self.out2.iter_mut()).zip(rows) {
+            let (rh, rt) = S::as_simd_f64s(row);
+            let zero = simd.splat_f64s(0.0);
+            let (mut a0, mut a1, mut a2, mut a3) = (zero, zero, zero, zero);
+            let (mut b0, mut b1, mut b2, mut b3) = (zero, zero, zero, zero);
+            let (r4, r1) = rh.split_at(rh.len() / 4 * 4);
+            let (x4, x1) = xh.split_at(r4.len());
+            let (z4, z1) = zh.split_at(r4.len());
+            for ((r, x), z) in r4
+                .chunks_exact(4)
+                .zip(x4.chunks_exact(4))
+                .zip(z4.chunks_exact(4))
+            {
+                a0 = simd.mul_add_e_f64s(r[0], x[0], a0);
+                a1 = simd.mul_add_e_f64s(r[1], x[1], a1);
+                a2 = simd.mul_add_e_f64s(r[2], x[2], a2);
+                a3 = simd.mul_add_e_f64s(r[3], x[3], a3);
+                b0 = simd.mul_add_e_f64s(r[0], z[0], b0);
+                b1 = simd.mul_add_e_f64s(r[1], z[1], b1);
+                b2 = simd.mul_add_e_f64s(r[2], z[2], b2);
+                b3 = simd.mul_add_e_f64s(r[3], z[3], b3);
+            }
+            for ((r, x), z) in r1.iter().zip(x1).zip(z1) {
+                a0 = simd.mul_add_e_f64s(*r, *x, a0);
+                b0 = simd.mul_add_e_f64s(*r, *z, b0);
+            }
+            let acc = simd.add_f64s(simd.add_f64s(a0, a1), simd.add_f64s(a2, a3));
+            let bcc = simd.add_f64s(simd.add_f64s(b0, b1), simd.add_f64s(b2, b3));
+            let mut s1 = simd.reduce_sum_f64s(acc);
+            let mut s2 = simd.reduce_sum_f64s(bcc);
+            for ((r, x), z) in rt.iter().zip(xt).zip(zt) {
+                s1 += r * x;
+                s2 += r * z;
+            }
+            *o1 += self.a1 * s1;
+            *o2 += self.a2 * s2;
+        }
     }
 }
 
@@ -213,60 +481,38 @@ fn cm_fixed<const R: usize>(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
     *out = acc;
 }
 
-/// [`mat_vec`] for a small block (fully unrolled for up to 6×6).
+/// [`mat_vec`] for a small block (fully unrolled for up to 6×6). The shape is dispatched by
+/// two jump tables (rows, then columns), not a chain of comparisons on the pair: the
+/// structured products call this once per plant block, several times a sample.
 #[inline]
 pub fn block_mv(m: &[f64], x: &[f64], out: &mut [f64]) {
-    macro_rules! arms {
-        ($(($r:literal, $c:literal)),*) => {
-            match (out.len(), x.len()) {
-                $( ($r, $c) => return mv_fixed::<$r, $c>(m, x, out), )*
+    macro_rules! cols {
+        ($r:literal) => {
+            match x.len() {
+                1 => return mv_fixed::<$r, 1>(m, x, out),
+                2 => return mv_fixed::<$r, 2>(m, x, out),
+                3 => return mv_fixed::<$r, 3>(m, x, out),
+                4 => return mv_fixed::<$r, 4>(m, x, out),
+                5 => return mv_fixed::<$r, 5>(m, x, out),
+                6 => return mv_fixed::<$r, 6>(m, x, out),
                 _ => {}
             }
         };
     }
-    arms!(
-        (1, 1),
-        (1, 2),
-        (1, 3),
-        (1, 4),
-        (1, 5),
-        (1, 6),
-        (2, 1),
-        (2, 2),
-        (2, 3),
-        (2, 4),
-        (2, 5),
-        (2, 6),
-        (3, 1),
-        (3, 2),
-        (3, 3),
-        (3, 4),
-        (3, 5),
-        (3, 6),
-        (4, 1),
-        (4, 2),
-        (4, 3),
-        (4, 4),
-        (4, 5),
-        (4, 6),
-        (5, 1),
-        (5, 2),
-        (5, 3),
-        (5, 4),
-        (5, 5),
-        (5, 6),
-        (6, 1),
-        (6, 2),
-        (6, 3),
-        (6, 4),
-        (6, 5),
-        (6, 6)
-    );
+    match out.len() {
+        1 => cols!(1),
+        2 => cols!(2),
+        3 => cols!(3),
+        4 => cols!(4),
+        5 => cols!(5),
+        6 => cols!(6),
+        _ => {}
+    }
     mat_vec(m, x, out)
 }
 
 #[inline(always)]
-fn mv_fixed<const R: usize, const C: usize>(m: &[f64], x: &[f64], out: &mut [f64]) {
+pub(crate) fn mv_fixed<const R: usize, const C: usize>(m: &[f64], x: &[f64], out: &mut [f64]) {
     let m: &[[f64; C]; R] = m[..R * C]
         .as_chunks::<C>()
         .0

@@ -330,6 +330,121 @@ pub struct FiniteTime {
     /// Below [`DENSE_BELOW`] states: `e^{Ã dt} − I`, `Γ` and `Φ − I` as dense operators (n̄² each, fewer
     /// multiply-adds than q + 1 structured products there), built from the same kernel.
     pub(crate) dense: Option<DenseUpdate>,
+    /// The plants' A blocks for the structured `Ã` products of the update (without `dense`).
+    blocks: Blocks,
+    /// Below [`DENSE_BELOW`] states: C (p̄×n̄) as one column-form product (the blocks' sums with
+    /// exact zeros between them: the same numbers, one call instead of one per plant).
+    c_op: Option<num::DenseOp>,
+}
+
+/// The block-diagonal A of the stacked plant, row-major blocks back to back, for the `Ã`
+/// products of the exact update: the products of [`StackedPlant::a_tilde_into`] (the same
+/// operations in the same order), with the shape dispatched once per product when every
+/// plant has the same size (not once per block), and two vectors per pass (x̃ and r̂).
+#[derive(Debug, Clone)]
+struct Blocks {
+    a: Vec<f64>,
+    off: Vec<usize>,
+    /// n_a when every plant has n_a ≤ 6 states (0 otherwise).
+    uniform: usize,
+    /// G C row-major (m×n̄), for `G C (A x)` in the SIMD dispatch.
+    gc: Vec<f64>,
+}
+
+impl Blocks {
+    fn new(plant: &StackedPlant) -> Self {
+        let mut a = Vec::new();
+        for b in plant.blocks() {
+            a.extend(num::row_major(&b.a));
+        }
+        let off = plant.x_offsets().to_vec();
+        let na = off.get(1).copied().unwrap_or(0);
+        let uniform = if na <= 6 && off.windows(2).all(|w| w[1] - w[0] == na) {
+            na
+        } else {
+            0
+        };
+        let gc = num::row_major(plant.gc());
+        Blocks {
+            a,
+            off,
+            uniform,
+            gc,
+        }
+    }
+
+    /// `out = A x` (and `out2 = A x2`).
+    #[inline]
+    fn a_into(&self, x: &[f64], out: &mut [f64], two: Option<(&[f64], &mut [f64])>) {
+        #[inline(always)]
+        fn uni<const NA: usize>(
+            a: &[f64],
+            x: &[f64],
+            out: &mut [f64],
+            two: Option<(&[f64], &mut [f64])>,
+        ) {
+            let blocks = a.chunks_exact(NA * NA).zip(x.chunks_exact(NA));
+            match two {
+                None => {
+                    for ((blk, xb), ob) in blocks.zip(out.chunks_exact_mut(NA)) {
+                        num::mv_fixed::<NA, NA>(blk, xb, ob);
+                    }
+                }
+                Some((x2, out2)) => {
+                    let seconds = x2.chunks_exact(NA).zip(out2.chunks_exact_mut(NA));
+                    for (((blk, xb), ob), (xb2, ob2)) in
+                        blocks.zip(out.chunks_exact_mut(NA)).zip(seconds)
+                    {
+                        num::mv_fixed::<NA, NA>(blk, xb, ob);
+                        num::mv_fixed::<NA, NA>(blk, xb2, ob2);
+                    }
+                }
+            }
+        }
+        match self.uniform {
+            1 => return uni::<1>(&self.a, x, out, two),
+            2 => return uni::<2>(&self.a, x, out, two),
+            3 => return uni::<3>(&self.a, x, out, two),
+            4 => return uni::<4>(&self.a, x, out, two),
+            5 => return uni::<5>(&self.a, x, out, two),
+            6 => return uni::<6>(&self.a, x, out, two),
+            _ => {}
+        }
+        let mut at = 0;
+        let mut two = two;
+        for w in self.off.windows(2) {
+            let (o, e) = (w[0], w[1]);
+            let blk = &self.a[at..at + (e - o) * (e - o)];
+            num::block_mv(blk, &x[o..e], &mut out[o..e]);
+            if let Some((x2, out2)) = two.as_mut() {
+                num::block_mv(blk, &x2[o..e], &mut out2[o..e]);
+            }
+            at += (e - o) * (e - o);
+        }
+    }
+
+    /// `out = Ã x = A x − B (G C (A x))` as [`StackedPlant::a_tilde_into`] (`ms`: m).
+    #[inline]
+    fn a_tilde_into(&self, plant: &StackedPlant, x: &[f64], out: &mut [f64], ms: &mut [f64]) {
+        self.a_into(x, out, None);
+        num::mat_vec_wide(&self.gc, out, ms);
+        plant.sub_b(ms, out);
+    }
+
+    /// [`Self::a_tilde_into`] for two vectors in one pass over the blocks.
+    #[inline]
+    fn a_tilde_into2(
+        &self,
+        plant: &StackedPlant,
+        (x, out, ms): (&[f64], &mut [f64], &mut [f64]),
+        (x2, out2, ms2): (&[f64], &mut [f64], &mut [f64]),
+    ) {
+        self.a_into(x, out, Some((x2, &mut *out2)));
+        num::mat_vec_wide(&self.gc, out, ms);
+        plant.sub_b(ms, out);
+        num::mat_vec_wide(&self.gc, out2, ms2);
+        plant.sub_b(ms2, out2);
+    }
 }
 
 /// States below which the exact update runs as dense products.
@@ -399,6 +514,8 @@ impl FiniteTime {
             taylor: model.taylor,
             bound,
             p: plant.p(),
+            blocks: Blocks::new(plant),
+            c_op: (plant.n() < DENSE_BELOW).then(|| num::DenseOp::new(&plant.c_dense())),
             hold: num::DenseOp::new(&model.hold),
             dense: (plant.n() < DENSE_BELOW).then(|| {
                 // e^{Ã dt} and Γ column by column from the kernel (w = 0, then x = 0, w = e_i).
@@ -501,14 +618,25 @@ impl FiniteTime {
         let n = rhat.len();
         let ey = &ey[..self.p];
         let mut done = None;
-        // The early windows: only while k ≤ K_i (a comparison first, the division after).
-        for (i, w) in self.windows.iter().enumerate().take(nw.saturating_sub(1)) {
+        // The early windows: only while k ≤ K_i (a comparison first, the division after);
+        // the windows lengthen, so those already past stay past (skipped for good).
+        let early = nw.saturating_sub(1);
+        while clock.first < early && self.windows[clock.first].spec.window < k {
+            clock.first += 1;
+        }
+        let live = self
+            .windows
+            .iter()
+            .enumerate()
+            .take(early)
+            .skip(clock.first);
+        for (i, w) in live {
             let (kw, d) = (w.spec.window, w.spec.spacing);
             if k > kw || !k.is_multiple_of(d) {
                 continue;
             }
             let a = &mut acc[i * n..(i + 1) * n];
-            num::mat_vec_acc(1.0, &w.blocks[k / d], ey, a);
+            num::mat_vec_acc_wide(1.0, &w.blocks[k / d], ey, a);
             if k == kw {
                 rhat.copy_from_slice(a);
                 done = Some(i);
@@ -523,12 +651,12 @@ impl FiniteTime {
         if clock.at_point {
             if clock.point == 0 && k > 0 {
                 // The end of a period: finish it, then start the next.
-                num::mat_vec_acc(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
+                num::mat_vec_acc_wide(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
                 rhat.copy_from_slice(a);
                 a.iter_mut().for_each(|v| *v = 0.0);
                 done = Some(i);
             }
-            num::mat_vec_acc(1.0, &w.blocks[clock.point], ey, a);
+            num::mat_vec_acc_wide(1.0, &w.blocks[clock.point], ey, a);
         }
         clock.tick(w.spec.spacing, w.blocks.len() - 1);
         done
@@ -542,6 +670,8 @@ struct PeriodClock {
     sub: usize,
     /// The last sample accumulated was one of the last window's points.
     at_point: bool,
+    /// The first early window not yet past.
+    first: usize,
 }
 
 impl PeriodClock {
@@ -576,10 +706,12 @@ pub struct FiniteTimeState {
     /// s of the previous sample, and its change.
     s_prev: Vec<f64>,
     ds: Vec<f64>,
-    /// The input of the exact update (n̄) and `C r̂` (p̄).
+    /// The inputs of the exact updates of x̃ and r̂ (n̄ each) and `C r̂` (p̄).
     w: Vec<f64>,
+    w_r: Vec<f64>,
     c_rhat: Vec<f64>,
     zoh: ZohScratch,
+    zoh_r: ZohScratch,
 }
 
 impl FiniteTimeState {
@@ -606,8 +738,10 @@ impl FiniteTime {
             s_prev: vec![0.0; m],
             ds: vec![0.0; m],
             w: vec![0.0; n],
+            w_r: vec![0.0; n],
             c_rhat: vec![0.0; p],
             zoh: ZohScratch::new(n, m),
+            zoh_r: ZohScratch::new(n, m),
         }
     }
 
@@ -673,7 +807,7 @@ impl FiniteTime {
         // last window's points (every Δ samples).
         let tol = self.residual_tol(cur);
         if tol.is_finite() && fs.clock.at_point {
-            plant.c_into(&fs.rhat, &mut fs.c_rhat);
+            self.c_into(plant, &fs.rhat, &mut fs.c_rhat);
             let res: f64 = fs
                 .c_rhat
                 .iter()
@@ -709,7 +843,16 @@ impl FiniteTime {
         x_tilde: &mut [f64],
     ) {
         fs.w.copy_from_slice(f_o);
-        l_op.apply_acc(1.0, ey, &mut fs.w);
+        // Without the dense update, r̂'s input `−L C r̂` is formed here too: one pass over L
+        // for both products (L is n̄×p̄, the largest operator of the step).
+        let fused = self.dense.is_none() && fs.window.is_some();
+        if fused {
+            plant.c_into(&fs.rhat, &mut fs.c_rhat);
+            fs.w_r.iter_mut().for_each(|v| *v = 0.0);
+            l_op.apply_acc2(1.0, ey, &mut fs.w, -1.0, &fs.c_rhat, &mut fs.w_r);
+        } else {
+            l_op.apply_acc(1.0, ey, &mut fs.w);
+        }
         let zoh = &mut fs.zoh;
         match &self.dense {
             Some(d) => {
@@ -721,7 +864,13 @@ impl FiniteTime {
                     *x += v;
                 }
             }
-            None => zoh_advance(plant, self.taylor, dt, x_tilde, &fs.w, zoh),
+            // x̃ and r̂ (Φ r̂ = the update with w = −L C r̂) in one pass over the blocks.
+            None if fused => {
+                let (x2, w2, s2) = (&mut fs.rhat[..], &fs.w_r[..], &mut fs.zoh_r);
+                self.zoh_advance2(plant, dt, (x_tilde, &fs.w, zoh), (x2, w2, s2));
+                return;
+            }
+            None => self.zoh_advance(plant, dt, x_tilde, &fs.w, zoh),
         }
         if fs.window.is_none() {
             return;
@@ -736,11 +885,85 @@ impl FiniteTime {
                 }
             }
             // Φ r̂ = the update with w = −L C r̂.
-            None => {
-                plant.c_into(&fs.rhat, &mut fs.c_rhat);
-                fs.w.iter_mut().for_each(|v| *v = 0.0);
-                l_op.apply_acc(-1.0, &fs.c_rhat, &mut fs.w);
-                zoh_advance(plant, self.taylor, dt, &mut fs.rhat, &fs.w, zoh);
+            None => unreachable!("the structured update of r̂ runs with x̃'s"),
+        }
+    }
+}
+
+impl FiniteTime {
+    /// `out = C x` (p̄).
+    #[inline]
+    pub(crate) fn c_into(&self, plant: &StackedPlant, x: &[f64], out: &mut [f64]) {
+        match &self.c_op {
+            Some(c) => {
+                out.iter_mut().for_each(|v| *v = 0.0);
+                c.apply_acc(1.0, x, out);
+            }
+            None => plant.c_into(x, out),
+        }
+    }
+
+    /// [`zoh_advance`] with the blocks' products (the same operations in the same order).
+    #[inline]
+    fn zoh_advance(
+        &self,
+        plant: &StackedPlant,
+        dt: f64,
+        x: &mut [f64],
+        w: &[f64],
+        s: &mut ZohScratch,
+    ) {
+        let bl = &self.blocks;
+        bl.a_tilde_into(plant, x, &mut s.v, &mut s.m);
+        for (v, wi) in s.v.iter_mut().zip(w) {
+            *v += wi;
+        }
+        s.acc.copy_from_slice(&s.v);
+        for j in (1..=self.taylor).rev() {
+            let c = dt / (j + 1) as f64;
+            bl.a_tilde_into(plant, &s.acc, &mut s.prod, &mut s.m);
+            for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
+                *a = v + c * pr;
+            }
+        }
+        for (xi, a) in x.iter_mut().zip(&s.acc) {
+            *xi += dt * a;
+        }
+    }
+
+    /// [`Self::zoh_advance`] of two vectors with their inputs, the Horner steps in lockstep.
+    #[inline]
+    fn zoh_advance2(
+        &self,
+        plant: &StackedPlant,
+        dt: f64,
+        (x, w, s): (&mut [f64], &[f64], &mut ZohScratch),
+        (x2, w2, s2): (&mut [f64], &[f64], &mut ZohScratch),
+    ) {
+        let bl = &self.blocks;
+        bl.a_tilde_into2(plant, (x, &mut s.v, &mut s.m), (x2, &mut s2.v, &mut s2.m));
+        for (s, w) in [(&mut *s, w), (&mut *s2, w2)] {
+            for (v, wi) in s.v.iter_mut().zip(w) {
+                *v += wi;
+            }
+            s.acc.copy_from_slice(&s.v);
+        }
+        for j in (1..=self.taylor).rev() {
+            let c = dt / (j + 1) as f64;
+            bl.a_tilde_into2(
+                plant,
+                (&s.acc, &mut s.prod, &mut s.m),
+                (&s2.acc, &mut s2.prod, &mut s2.m),
+            );
+            for s in [&mut *s, &mut *s2] {
+                for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
+                    *a = v + c * pr;
+                }
+            }
+        }
+        for (x, s) in [(x, &*s), (x2, &*s2)] {
+            for (xi, a) in x.iter_mut().zip(&s.acc) {
+                *xi += dt * a;
             }
         }
     }
@@ -796,6 +1019,74 @@ fn zoh_psi(plant: &StackedPlant, q: usize, dt: f64, x: &[f64], w: &[f64], s: &mu
         plant.a_tilde_into(&s.acc, &mut s.prod, &mut s.m);
         for ((a, v), pr) in s.acc.iter_mut().zip(&s.v).zip(&s.prod) {
             *a = v + c * pr;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::PlantBlocks;
+
+    /// Plants of `sizes` states each (2 outputs, 1 input), deterministic entries.
+    fn plant(sizes: &[usize]) -> StackedPlant {
+        let mut seed = 1u64;
+        let mut r = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let blocks = sizes
+            .iter()
+            .map(|&n| PlantBlocks {
+                a: DMatrix::from_fn(n, n, |_, _| r()),
+                b: DMatrix::from_fn(n, 1, |i, _| if i + 1 == n { 1.0 + r() } else { 0.1 * r() }),
+                c: DMatrix::from_fn(2, n, |_, _| r()),
+            })
+            .collect();
+        StackedPlant::new(blocks).unwrap()
+    }
+
+    fn ramp(n: usize, f: f64) -> Vec<f64> {
+        (0..n).map(|i| ((i as f64 + 1.0) * f).sin()).collect()
+    }
+
+    /// The step's own products give the plant's numbers bit for bit: the blocks' Ã products
+    /// (one vector and two, uniform and mixed sizes, above and below 32 states), C as one
+    /// column-form product, and the two-vector pass over L.
+    #[test]
+    fn the_step_kernels_equal_the_plants_products_bit_for_bit() {
+        for sizes in [vec![4; 10], vec![3, 4, 2, 5], vec![7, 3], vec![2; 20]] {
+            let pl = plant(&sizes);
+            let (n, p) = (pl.n(), pl.p());
+            let bl = Blocks::new(&pl);
+            let (x, x2) = (ramp(n, 0.7), ramp(n, 1.3));
+            let (mut want, mut want2, mut ms) = (vec![0.0; n], vec![0.0; n], vec![0.0; 1]);
+            pl.a_tilde_into(&x, &mut want, &mut ms);
+            pl.a_tilde_into(&x2, &mut want2, &mut ms);
+            let (mut got, mut got2, mut ms2) = (vec![0.0; n], vec![0.0; n], vec![0.0; 1]);
+            bl.a_tilde_into(&pl, &x, &mut got, &mut ms);
+            assert_eq!(got, want, "{sizes:?}");
+            got.iter_mut().for_each(|v| *v = 0.0);
+            bl.a_tilde_into2(&pl, (&x, &mut got, &mut ms), (&x2, &mut got2, &mut ms2));
+            assert_eq!((&got, &got2), (&want, &want2), "{sizes:?}");
+            if n < DENSE_BELOW {
+                let c = num::DenseOp::new(&pl.c_dense());
+                let (mut want, mut got) = (vec![0.0; p], vec![0.0; p]);
+                pl.c_into(&x, &mut want);
+                c.apply_acc(1.0, &x, &mut got);
+                assert_eq!(got, want, "{sizes:?}");
+            }
+            let l = DMatrix::from_fn(n, p, |i, j| ((i * 3 + j) as f64 * 0.37).cos());
+            let op = num::DenseOp::new(&l);
+            let (e, c) = (ramp(p, 0.9), ramp(p, 0.4));
+            let (mut w, mut wr) = (ramp(n, 0.2), vec![0.0; n]);
+            let (mut w1, mut wr1) = (w.clone(), wr.clone());
+            op.apply_acc(1.0, &e, &mut w1);
+            op.apply_acc(-1.0, &c, &mut wr1);
+            op.apply_acc2(1.0, &e, &mut w, -1.0, &c, &mut wr);
+            assert_eq!((w, wr), (w1, wr1), "{sizes:?}");
         }
     }
 }
