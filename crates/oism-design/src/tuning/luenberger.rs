@@ -4,7 +4,7 @@
 //! eq. (24)); `r_0 = √N μ + |x̃(0)|`; and the envelope **b(t)** `≥ |x − x̃(t)|`, with the bounds
 //! `b_M(t) ≥ sup_{s ≥ t} |M r(s)|` for every M the other gains need (GCA, CÃ^k, CÃ^kÂ,
 //! CÂ^{l+1}, I), tabulated on the grid of [`super::Grid`].
-use super::solvers::{care, lyap, norm2, norm2_lanczos, norm2_upper};
+use super::solvers::{care, lyap, norm2, norm2_lanczos_product, norm2_upper};
 use super::spec::{Bound, BoundKind, ControllerSpec};
 use crate::model::MultiPlant;
 use nalgebra::DMatrix;
@@ -27,12 +27,18 @@ pub(super) fn gain(
             lg.clone()
         }
         None => {
-            let pp = care(
-                &at.transpose(),
-                &c.transpose(),
-                &DMatrix::identity(n, n),
-                &DMatrix::identity(p, p),
-            )?;
+            let (a, b) = (at.transpose(), c.transpose());
+            let (q, r) = (DMatrix::identity(n, n), DMatrix::identity(p, p));
+            // From n̄ ≥ 64 on, Newton–Kleinman starts from the plants' own gains (Ã is
+            // block-diagonal per plant but for the rank-m projection through the shared
+            // input) instead of the matrix sign function of the 2n̄×2n̄ Hamiltonian (most of
+            // this solve's time at N = 64). Both converge to the one stabilising solution;
+            // the sign function is the fallback where the plants' gains do not stabilise Ã.
+            let pp = match (n >= 64).then(|| per_plant_gain(sys)).flatten() {
+                Some(k0) => super::solvers::care_from(&a, &b, &q, &r, k0)
+                    .or_else(|_| care(&a, &b, &q, &r))?,
+                None => care(&a, &b, &q, &r)?,
+            };
             &pp * c.transpose()
         }
     };
@@ -48,6 +54,29 @@ pub(super) fn gain(
         ));
     }
     Ok((l_gain, ahat, poles))
+}
+
+/// The block-diagonal `K0 = L0'` of the dual CARE's per-plant problems `Ã_ii P + P Ã_ii' −
+/// P C_i'C_i P + I = 0` (`L0_i = P_i C_i'`, on Ã's diagonal blocks), or None where one of
+/// them has no solution.
+fn per_plant_gain(sys: &MultiPlant) -> Option<DMatrix<f64>> {
+    let (n, p) = (sys.n(), sys.p());
+    let mut k0 = DMatrix::<f64>::zeros(p, n);
+    for (i, plant) in sys.plants.iter().enumerate() {
+        let (xo, yo) = (sys.x_offsets[i], sys.y_offsets[i]);
+        let (ni, pi) = (plant.a.nrows(), plant.c.nrows());
+        let ai = sys.a_tilde.view((xo, xo), (ni, ni)).into_owned();
+        let ci = sys.c.view((yo, xo), (pi, ni)).into_owned();
+        let pp = care(
+            &ai.transpose(),
+            &ci.transpose(),
+            &DMatrix::identity(ni, ni),
+            &DMatrix::identity(pi, pi),
+        )
+        .ok()?;
+        k0.view_mut((yo, xo), (pi, ni)).copy_from(&(&ci * &pp));
+    }
+    Some(k0)
 }
 
 /// κ and η (given or from `Â'P + PÂ = −I`), checked `κ ≥ 1`, `η > 0`.
@@ -190,6 +219,7 @@ fn grid(horizon: f64, eta: f64, q: &Bound) -> (f64, usize) {
 /// `sup_{s ≥ t} |M r(s)|` at every t in [0, T].
 fn envelope(
     ahat: &DMatrix<f64>,
+    ahat_norm: f64,
     mats: &[DMatrix<f64>],
     r0: f64,
     h: f64,
@@ -202,7 +232,7 @@ fn envelope(
         return vec![vec![f64::INFINITY; ng + 1]; mats.len()];
     }
     let step = (ahat * h).exp();
-    let ch = (norm2(ahat) * h).exp();
+    let ch = (ahat_norm * h).exp();
     let n = ahat.nrows();
     let mut e = DMatrix::<f64>::identity(n, n);
     let mut norms = vec![vec![0.0; ng + 1]; mats.len()];
@@ -217,7 +247,10 @@ fn envelope(
         // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
         // parallel with the next power E_{j+1} (they do not depend on it).
         use rayon::prelude::*;
-        let mut starts: Vec<Option<nalgebra::DVector<f64>>> = vec![None; mats.len()];
+        let mut starts: Vec<(
+            Option<nalgebra::DVector<f64>>,
+            Option<nalgebra::DVector<f64>>,
+        )> = vec![(None, None); mats.len()];
         for j in 0..=ng {
             if crate::interrupt::poll().is_err() {
                 break; // the caller's next poll reports the interrupt
@@ -234,7 +267,18 @@ fn envelope(
                             } else if m.nrows() == 1 {
                                 crate::linalg::safe_norm(&(m * &e))
                             } else {
-                                norm2_lanczos(&(m * &e), st)
+                                let (cur, prev) = st;
+                                let mut s0 = match (cur.as_ref(), prev.as_ref()) {
+                                    (Some(c), Some(p)) => {
+                                        let sg = if c.dot(p) < 0.0 { -1.0 } else { 1.0 };
+                                        Some(c * 2.0 - p * sg)
+                                    }
+                                    (c, _) => c.cloned(),
+                                };
+                                let v = norm2_lanczos_product(m, &e, &mut s0);
+                                *prev = cur.take();
+                                *cur = s0;
+                                v
                             }
                         })
                         .collect::<Vec<f64>>()
@@ -284,6 +328,8 @@ fn envelope(
 pub(super) struct Bounds {
     rows: Vec<Vec<f64>>,
     l: usize,
+    /// ‖Â‖₂ where the envelope needed it (one SVD of n̄×n̄ for both of its uses).
+    pub ahat_norm: Option<f64>,
     /// b(t) ≥ |x − x̃(t)|.
     pub b: Profile,
 }
@@ -339,6 +385,7 @@ pub(super) fn bounds(
     }
     mats.push(proj.pa.clone());
     mats.push(DMatrix::identity(n, n));
+    let mut ahat_norm = None;
     let rows: Vec<Vec<f64>> = match spec.bound {
         BoundKind::Lyapunov => mats
             .iter()
@@ -349,9 +396,18 @@ pub(super) fn bounds(
                     .collect()
             })
             .collect(),
-        BoundKind::Envelope => envelope(ahat, &mats, r0, h, ng),
+        BoundKind::Envelope => {
+            let nrm = norm2(ahat);
+            ahat_norm = Some(nrm);
+            envelope(ahat, nrm, &mats, r0, h, ng)
+        }
     };
     crate::interrupt::poll_now()?;
     let b = Profile::Table(Table::new(0.0, h, 1, rows[2 * l + 2].clone())?);
-    Ok(Bounds { rows, l, b })
+    Ok(Bounds {
+        rows,
+        l,
+        ahat_norm,
+        b,
+    })
 }

@@ -157,7 +157,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     let warnings = report::warnings(h_conditioning, h_pinv_norm, l, ft.as_ref());
     let r_bound0 = match spec.bound {
         BoundKind::Lyapunov => kappa * r0,
-        BoundKind::Envelope => r0 * (norm2(&ahat) * h).exp(),
+        BoundKind::Envelope => r0 * (bounds.ahat_norm.unwrap_or_else(|| norm2(&ahat)) * h).exp(),
     };
     let beta_fallback = sliding::beta_fallback(spec, &grid, ft.is_some(), &bounds)?;
     let luenberger::Projections {

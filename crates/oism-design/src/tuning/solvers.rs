@@ -109,6 +109,34 @@ pub fn care(
             b.transpose() * winv
         }
     };
+    newton_kleinman(a, b, q, r, &rinv, k0)
+}
+
+/// The CARE's stabilising solution by Newton–Kleinman from a gain `k0` with `A − B k0`
+/// Hurwitz (see [`care`]); an error where a Lyapunov solve fails (`k0` not stabilising) or
+/// the result does not check.
+pub(super) fn care_from(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    k0: DMatrix<f64>,
+) -> Result<DMatrix<f64>> {
+    let rinv = r
+        .clone()
+        .try_inverse()
+        .ok_or_else(|| Error::design("CARE: R is singular"))?;
+    newton_kleinman(a, b, q, r, &rinv, k0)
+}
+
+fn newton_kleinman(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    rinv: &DMatrix<f64>,
+    k0: DMatrix<f64>,
+) -> Result<DMatrix<f64>> {
     let mut k = k0;
     let mut x_prev: Option<DMatrix<f64>> = None;
     for _ in 0..60 {
@@ -116,16 +144,16 @@ pub fn care(
         let rhs = q + k.transpose() * r * &k;
         // (A − BK)'X + X(A − BK) + Q + K'RK = 0.
         let x = lyap(&acl.transpose(), &rhs)?;
-        k = &rinv * b.transpose() * &x;
+        k = rinv * b.transpose() * &x;
         if let Some(xp) = &x_prev {
             if (&x - xp).norm() <= 1e-12 * x.norm().max(1.0) {
-                return check_care(a, b, q, &rinv, x);
+                return check_care(a, b, q, rinv, x);
             }
         }
         x_prev = Some(x);
     }
     match x_prev {
-        Some(x) => check_care(a, b, q, &rinv, x),
+        Some(x) => check_care(a, b, q, rinv, x),
         None => Err(Error::design("CARE: no iterate")),
     }
 }
@@ -212,12 +240,19 @@ fn check_care(
 
 /// `√(‖M‖₁ ‖M‖_∞) ≥ ‖M‖₂` in O(rows·cols): the bound the envelope uses for large n̄.
 pub(super) fn norm2_upper(m: &DMatrix<f64>) -> f64 {
-    let n1 = (0..m.ncols())
-        .map(|c| m.column(c).abs().sum())
-        .fold(0.0, f64::max);
-    let ni = (0..m.nrows())
-        .map(|r| m.row(r).abs().sum())
-        .fold(0.0, f64::max);
+    // One pass in storage (column) order: each column's sum and each row's running sum take
+    // their terms in the same order as summing the column and the row alone.
+    let mut rows = vec![0.0f64; m.nrows()];
+    let mut n1 = 0.0f64;
+    for col in m.column_iter() {
+        let mut sum = 0.0;
+        for (r, v) in rows.iter_mut().zip(col.iter()) {
+            sum += v.abs();
+            *r += v.abs();
+        }
+        n1 = n1.max(sum);
+    }
+    let ni = rows.into_iter().fold(0.0, f64::max);
     (n1 * ni).sqrt()
 }
 
@@ -229,8 +264,7 @@ pub(super) fn norm2_upper(m: &DMatrix<f64>) -> f64 {
 /// updated. The dense SVD where Lanczos does not converge or the entries are not finite.
 pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) -> f64 {
     let (r, c) = x.shape();
-    let dim = r.min(c);
-    if dim == 0 {
+    if r.min(c) == 0 {
         return 0.0;
     }
     if !crate::linalg::all_finite(x) {
@@ -238,7 +272,7 @@ pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) 
     }
     let wide = r <= c; // the Gram in R^r: X (X' v)
     let mut tmp = DVector::<f64>::zeros(if wide { c } else { r });
-    let mut apply = |v: &DVector<f64>, out: &mut DVector<f64>| {
+    let apply = |v: &DVector<f64>, out: &mut DVector<f64>| {
         if wide {
             tmp.gemv_tr(1.0, x, v, 0.0);
             out.gemv(1.0, x, &tmp, 0.0);
@@ -247,6 +281,44 @@ pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) 
             out.gemv_tr(1.0, x, &tmp, 0.0);
         }
     };
+    lanczos_gram(r.min(c), apply, start).unwrap_or_else(|| norm2(x))
+}
+
+/// ‖M E‖₂ for a wide M (rows ≤ n) and a square E by [`lanczos_gram`] on `M E E' M'`, applied
+/// as four matrix-vector products: the product M E is never formed (it cost more than the
+/// Lanczos runs along the envelope's grid). The dense SVD of M E where Lanczos does not
+/// converge or E is not finite.
+pub(super) fn norm2_lanczos_product(
+    m: &DMatrix<f64>,
+    e: &DMatrix<f64>,
+    start: &mut Option<DVector<f64>>,
+) -> f64 {
+    let (r, n) = m.shape();
+    if r > n || !crate::linalg::all_finite(e) {
+        return norm2_lanczos(&(m * e), start);
+    }
+    if r == 0 {
+        return 0.0;
+    }
+    let mut t1 = DVector::<f64>::zeros(n);
+    let mut t2 = DVector::<f64>::zeros(n);
+    let apply = |v: &DVector<f64>, out: &mut DVector<f64>| {
+        t1.gemv_tr(1.0, m, v, 0.0);
+        t2.gemv_tr(1.0, e, &t1, 0.0);
+        t1.gemv(1.0, e, &t2, 0.0);
+        out.gemv(1.0, m, &t1, 0.0);
+    };
+    lanczos_gram(r, apply, start).unwrap_or_else(|| norm2(&(m * e)))
+}
+
+/// The top eigenvalue's square root of a positive semidefinite operator on R^dim (a Gram
+/// matrix) by Lanczos with full reorthogonalisation (see [`norm2_lanczos`]); None where it
+/// does not converge.
+fn lanczos_gram(
+    dim: usize,
+    mut apply: impl FnMut(&DVector<f64>, &mut DVector<f64>),
+    start: &mut Option<DVector<f64>>,
+) -> Option<f64> {
     let mut q0 = match start.take() {
         Some(v) if v.len() == dim && v.norm() > 0.0 => v,
         // A deterministic start with no special direction.
@@ -289,10 +361,10 @@ pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) 
                 y.axpy(eig.eigenvectors[(i, top)], q, 1.0);
             }
             *start = Some(y);
-            return theta.sqrt();
+            return Some(theta.sqrt());
         }
         if theta <= 0.0 && b == 0.0 {
-            return 0.0; // X = 0 along the whole Krylov space from a generic start
+            return Some(0.0); // X = 0 along the whole Krylov space from a generic start
         }
         if k == dim || !(b.is_finite() && b > 0.0) {
             break;
@@ -300,7 +372,7 @@ pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) 
         beta.push(b);
         basis.push(&w / b);
     }
-    norm2(x)
+    None
 }
 
 /// σ_min/σ_max over the min(rows, cols) singular values (0 for a zero or empty matrix).
