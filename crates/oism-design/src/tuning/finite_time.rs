@@ -235,24 +235,44 @@ pub fn choose_window(
     // direction), kept when their predicted error is a small part of the prior's r0.
     let mut all = vec![last.clone()];
     let mut stored = last.points * n * p;
+    let mut ks = vec![];
     let mut k = last.window * 7 / 10;
     loop {
-        // The storage cap is checked before the (SVD) work of a window.
-        let (window, _, points) = shape(k);
-        if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
-            if let Ok(w) = build_with(k, early_floor) {
-                if w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0) {
-                    stored += w.points * n * p;
-                    all.insert(0, w);
-                }
-            }
-        }
+        ks.push(k);
         // y(0) alone (k = 0) only without designed noise: with noise x̂(0) stays the prior
         // x̃(0), never worse whatever the noise draws.
         if k == 0 || (k == 1 && spec.noise > 0.0) {
             break;
         }
         k = if k <= 2 { k - 1 } else { k * 7 / 10 };
+    }
+    // The windows are independent: built in parallel (each an SVD least squares, most of
+    // this function's time at N = 64), every one the loop below could keep; which are kept is
+    // decided in order, as one at a time.
+    let built: Vec<Option<Result<WindowReport>>> = {
+        use rayon::prelude::*;
+        crate::interrupt::parallel(|wk| {
+            Ok(ks
+                .par_iter()
+                .map(|&k| {
+                    let (window, _, points) = shape(k);
+                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX)
+                        .then(|| wk.run(|| build_with(k, early_floor)))
+                })
+                .collect())
+        })?
+    };
+    for (&k, w) in ks.iter().zip(built) {
+        // The storage cap is checked before the (SVD) work of a window.
+        let (window, _, points) = shape(k);
+        if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
+            if let Some(Ok(w)) = w {
+                if w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0) {
+                    stored += w.points * n * p;
+                    all.insert(0, w);
+                }
+            }
+        }
     }
     // The run-time check of each full-rank window: its error is designed below
     // ESTIMATE_MARGIN·e_i·G (what β covers), so the output residual stays below ‖C‖ times that
