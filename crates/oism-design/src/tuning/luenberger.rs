@@ -411,3 +411,53 @@ pub(super) fn bounds(
         b,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plants_start_gives_the_sign_functions_gain() {
+        // n̄ = 64: L by Newton–Kleinman from the plants' own gains; against the generic CARE
+        // (matrix sign function, then Newton–Kleinman).
+        let (sys, _) = crate::testing::random_system(1, 16, 4, 2, 1, None, -0.5);
+        let (n, p) = (sys.n(), sys.p());
+        assert!(per_plant_gain(&sys).is_some());
+        let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
+        let (l_gain, _, poles) = gain(&sys, &spec, &mut vec![]).unwrap();
+        let pp = care(
+            &sys.a_tilde.transpose(),
+            &sys.c.transpose(),
+            &DMatrix::identity(n, n),
+            &DMatrix::identity(p, p),
+        )
+        .unwrap();
+        let reference = &pp * sys.c.transpose();
+        assert!((&l_gain - &reference).norm() <= 1e-12 * reference.norm());
+        assert!(poles[0] < 0.0);
+    }
+
+    #[test]
+    fn the_envelope_bounds_the_sampled_norms() {
+        // b_M(t_i) ≥ r0 ‖M e^{Â s}‖ at s = t_i (the shift and c_h only add), for a wide M by
+        // the Lanczos product and M = I by √(‖E‖₁‖E‖_∞).
+        let (sys, _) = crate::testing::random_system(2, 16, 4, 2, 1, None, -0.5);
+        let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
+        let (_, ahat, _) = gain(&sys, &spec, &mut vec![]).unwrap();
+        let n = sys.n();
+        let mats = vec![sys.c.clone() * &sys.a_tilde, DMatrix::identity(n, n)];
+        let (h, ng) = (0.01, 50);
+        let rows = envelope(&ahat, norm2(&ahat), &mats, 1.0, h, ng);
+        for i in [0usize, 7, 30, 50] {
+            let e = (&ahat * (i as f64 * h)).exp();
+            for (m, row) in mats.iter().zip(&rows) {
+                let exact = norm2(&(m * &e));
+                assert!(
+                    row[i] >= exact * (1.0 - 1e-12),
+                    "t_{i}: {} < {exact}",
+                    row[i]
+                );
+            }
+        }
+    }
+}

@@ -452,6 +452,55 @@ mod tests {
     }
 
     #[test]
+    fn lanczos_product_norm_matches_the_svd_of_the_product() {
+        // Wide M (the envelope's C Ã^k), a square E; cold and warm; a tall M goes by the product.
+        for (k, (r, n)) in [(40usize, 90usize), (64, 64), (90, 40)]
+            .into_iter()
+            .enumerate()
+        {
+            let m = rand_mat(10 + k as u64, r, n);
+            let e = rand_mat(20 + k as u64, n, n);
+            let exact = norm2(&(&m * &e));
+            let mut start = None;
+            let v = norm2_lanczos_product(&m, &e, &mut start);
+            assert!((v - exact).abs() <= 1e-12 * exact, "{k}: {v} vs {exact}");
+            let e2 = &e * 0.99 + rand_mat(30, n, n) * 1e-3;
+            let exact2 = norm2(&(&m * &e2));
+            let v2 = norm2_lanczos_product(&m, &e2, &mut start);
+            assert!((v2 - exact2).abs() <= 1e-12 * exact2, "{k} warm");
+        }
+    }
+
+    #[test]
+    fn norm2_upper_is_the_one_and_infinity_norm_bound() {
+        let m = rand_mat(7, 13, 29);
+        let n1 = (0..29).map(|c| m.column(c).abs().sum()).fold(0.0, f64::max);
+        let ni = (0..13).map(|r| m.row(r).abs().sum()).fold(0.0, f64::max);
+        // The same sums in the same order: equal to the bit.
+        assert_eq!(norm2_upper(&m).to_bits(), (n1 * ni).sqrt().to_bits());
+        assert!(norm2_upper(&m) >= norm2(&m));
+    }
+
+    #[test]
+    fn newton_kleinman_from_any_stabilising_gain_is_the_care_solution() {
+        let n = 30;
+        let a = rand_mat(11, n, n);
+        let b = rand_mat(12, n, 3);
+        let (q, r) = (DMatrix::identity(n, n), DMatrix::identity(3, 3));
+        let x = care(&a, &b, &q, &r).unwrap();
+        // A stabilising gain far from the optimum: the optimum's, doubled.
+        let k0 = b.transpose() * &x * 2.0;
+        let x2 = care_from(&a, &b, &q, &r, k0).unwrap();
+        assert!((&x2 - &x).norm() <= 1e-10 * x.norm());
+        // A gain that does not stabilise: an error, not a wrong answer.
+        assert!(
+            care_from(&a, &b, &q, &r, DMatrix::zeros(3, n)).is_err() || {
+                a.complex_eigenvalues().iter().all(|z| z.re < 0.0)
+            }
+        );
+    }
+
+    #[test]
     fn care_stabilises_an_unstable_pair() {
         let a = DMatrix::from_row_slice(3, 3, &[0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 1.0, 0.5]);
         let b = DMatrix::from_row_slice(3, 1, &[0.0, 0.0, 1.0]);
