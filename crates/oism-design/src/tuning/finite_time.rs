@@ -43,7 +43,7 @@ pub struct WindowChoice {
 pub const ESTIMATE_MARGIN: f64 = 10.0;
 
 /// `max_{0 ≤ τ ≤ t} ‖e^{Â τ}‖₂` (on 50 steps, times `e^{‖Â‖ h}` between them).
-fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
+fn window_peak(ahat: &DMatrix<f64>, ahat_norm: Option<f64>, t: f64) -> f64 {
     let h = t / 50.0;
     let scale = crate::linalg::safe_norm(ahat) * h;
     if !(scale.is_finite() && scale < 700.0) {
@@ -58,7 +58,7 @@ fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
         // From n̄ ≥ 64 on the O(n̄²) bound √(‖E‖₁ ‖E‖_∞) ≥ ‖E‖₂ (as in `envelope`).
         peak = peak.max(if n >= 64 { norm2_upper(&e) } else { norm2(&e) });
     }
-    peak * (norm2(ahat) * h).exp()
+    peak * (ahat_norm.unwrap_or_else(|| norm2(ahat)) * h).exp()
 }
 
 /// The last window is used only if its predicted error is at most this part of r0; an earlier
@@ -97,6 +97,21 @@ pub fn choose_window(
     b: &Profile,
     r0: f64,
     l: usize,
+    overridden: &mut Vec<String>,
+) -> Result<WindowChoice> {
+    choose_window_with(sys, l_gain, spec, horizon, b, r0, l, None, overridden)
+}
+
+/// [`choose_window`] given ‖Ã − L C‖₂ where the caller has it (one SVD of n̄×n̄ less).
+pub(super) fn choose_window_with(
+    sys: &MultiPlant,
+    l_gain: &DMatrix<f64>,
+    spec: &ControllerSpec,
+    horizon: f64,
+    b: &Profile,
+    r0: f64,
+    l: usize,
+    ahat_norm: Option<f64>,
     overridden: &mut Vec<String>,
 ) -> Result<WindowChoice> {
     use oism_core::finite_time::{ErrorModel, Window};
@@ -277,7 +292,7 @@ pub fn choose_window(
     // The run-time check of each full-rank window: its error is designed below
     // ESTIMATE_MARGIN·e_i·G (what β covers), so the output residual stays below ‖C‖ times that
     // plus the noise (6σ per output).
-    let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), last.t);
+    let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), ahat_norm, last.t);
     let c_norm = norm2(&sys.c);
     for w in &mut all {
         // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error. The

@@ -106,7 +106,8 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     };
     // The finite-time window (its estimate is used from t_c on).
     let ft = if injection == InjectionKind::FiniteTime {
-        Some(choose_window(
+        // Â's norm is the envelope's (the same Ã − L C to the bit).
+        Some(finite_time::choose_window_with(
             sys,
             &l_gain,
             spec,
@@ -114,6 +115,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
             &bounds.b,
             r0,
             l,
+            bounds.ahat_norm,
             &mut overridden,
         )?)
     } else {

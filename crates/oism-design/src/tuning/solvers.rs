@@ -304,9 +304,14 @@ pub(super) fn norm2_lanczos_product(
     let mut t2 = DVector::<f64>::zeros(n);
     let apply = |v: &DVector<f64>, out: &mut DVector<f64>| {
         t1.gemv_tr(1.0, m, v, 0.0);
-        t2.gemv_tr(1.0, e, &t1, 0.0);
-        t1.gemv(1.0, e, &t2, 0.0);
-        out.gemv(1.0, m, &t1, 0.0);
+        // E E' t1 in one pass over E (each column's dot, then its axpy while it is in
+        // cache): the products are bound by reading E, not by the arithmetic.
+        t2.fill(0.0);
+        for col in e.column_iter() {
+            let d = col.dot(&t1);
+            t2.axpy(d, &col, 1.0);
+        }
+        out.gemv(1.0, m, &t2, 0.0);
     };
     lanczos_gram(r, apply, start).unwrap_or_else(|| norm2(&(m * e)))
 }
