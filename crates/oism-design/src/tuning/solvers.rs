@@ -281,7 +281,7 @@ pub(super) fn norm2_lanczos(x: &DMatrix<f64>, start: &mut Option<DVector<f64>>) 
             out.gemv_tr(1.0, x, &tmp, 0.0);
         }
     };
-    lanczos_gram(r.min(c), apply, start).unwrap_or_else(|| norm2(x))
+    lanczos_gram(r.min(c), apply, start, 1e-13).map_or_else(|| norm2(x), |(theta, _)| theta.sqrt())
 }
 
 /// ‖M E‖₂ for a wide M (rows ≤ n) and a square E by [`lanczos_gram`] on `M E E' M'`, applied
@@ -313,17 +313,22 @@ pub(super) fn norm2_lanczos_product(
         }
         out.gemv(1.0, m, &t2, 0.0);
     };
-    lanczos_gram(r, apply, start).unwrap_or_else(|| norm2(&(m * e)))
+    // Stopped at a Ritz residual ρ ≤ 1e-10 θ, and θ + ρ returned: the Ritz value θ is below
+    // the top eigenvalue, which (if it is the one converged to) is within ρ of it, so this is
+    // above ‖M E‖₂² by at most 1e-10 of it where the plain θ at 1e-13 was below by ρ²/gap.
+    lanczos_gram(r, apply, start, 1e-10)
+        .map_or_else(|| norm2(&(m * e)), |(theta, rho)| (theta + rho).sqrt())
 }
 
-/// The top eigenvalue's square root of a positive semidefinite operator on R^dim (a Gram
-/// matrix) by Lanczos with full reorthogonalisation (see [`norm2_lanczos`]); None where it
-/// does not converge.
+/// The top Ritz value θ and its residual ρ (stopped at `ρ ≤ tol θ`) of a positive
+/// semidefinite operator on R^dim (a Gram matrix) by Lanczos with full reorthogonalisation
+/// (see [`norm2_lanczos`]); None where it does not converge.
 fn lanczos_gram(
     dim: usize,
     mut apply: impl FnMut(&DVector<f64>, &mut DVector<f64>),
     start: &mut Option<DVector<f64>>,
-) -> Option<f64> {
+    tol: f64,
+) -> Option<(f64, f64)> {
     let mut q0 = match start.take() {
         Some(v) if v.len() == dim && v.norm() > 0.0 => v,
         // A deterministic start with no special direction.
@@ -360,16 +365,16 @@ fn lanczos_gram(
         let top = eig.eigenvalues.imax();
         let theta = eig.eigenvalues[top];
         let resid = b * eig.eigenvectors[(k - 1, top)].abs();
-        if theta > 0.0 && (resid <= 1e-13 * theta || b <= 1e-15 * theta || k == dim) {
+        if theta > 0.0 && (resid <= tol * theta || b <= 1e-15 * theta || k == dim) {
             let mut y = DVector::<f64>::zeros(dim);
             for (i, q) in basis.iter().enumerate() {
                 y.axpy(eig.eigenvectors[(i, top)], q, 1.0);
             }
             *start = Some(y);
-            return Some(theta.sqrt());
+            return Some((theta, resid));
         }
         if theta <= 0.0 && b == 0.0 {
-            return Some(0.0); // X = 0 along the whole Krylov space from a generic start
+            return Some((0.0, 0.0)); // X = 0 along the whole Krylov space from a generic start
         }
         if k == dim || !(b.is_finite() && b > 0.0) {
             break;
@@ -467,12 +472,19 @@ mod tests {
             let e = rand_mat(20 + k as u64, n, n);
             let exact = norm2(&(&m * &e));
             let mut start = None;
+            // Above the norm (θ + ρ), by at most 1e-10 of it.
             let v = norm2_lanczos_product(&m, &e, &mut start);
-            assert!((v - exact).abs() <= 1e-12 * exact, "{k}: {v} vs {exact}");
+            assert!(
+                v >= exact * (1.0 - 1e-14) && v <= exact * (1.0 + 1e-10),
+                "{k}: {v} vs {exact}"
+            );
             let e2 = &e * 0.99 + rand_mat(30, n, n) * 1e-3;
             let exact2 = norm2(&(&m * &e2));
             let v2 = norm2_lanczos_product(&m, &e2, &mut start);
-            assert!((v2 - exact2).abs() <= 1e-12 * exact2, "{k} warm");
+            assert!(
+                v2 >= exact2 * (1.0 - 1e-14) && v2 <= exact2 * (1.0 + 1e-10),
+                "{k} warm"
+            );
         }
     }
 
