@@ -43,7 +43,7 @@ pub struct WindowChoice {
 pub const ESTIMATE_MARGIN: f64 = 10.0;
 
 /// `max_{0 ≤ τ ≤ t} ‖e^{Â τ}‖₂` (on 50 steps, times `e^{‖Â‖ h}` between them).
-fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
+fn window_peak(ahat: &DMatrix<f64>, ahat_norm: Option<f64>, t: f64) -> f64 {
     let h = t / 50.0;
     let scale = crate::linalg::safe_norm(ahat) * h;
     if !(scale.is_finite() && scale < 700.0) {
@@ -58,7 +58,7 @@ fn window_peak(ahat: &DMatrix<f64>, t: f64) -> f64 {
         // From n̄ ≥ 64 on the O(n̄²) bound √(‖E‖₁ ‖E‖_∞) ≥ ‖E‖₂ (as in `envelope`).
         peak = peak.max(if n >= 64 { norm2_upper(&e) } else { norm2(&e) });
     }
-    peak * (norm2(ahat) * h).exp()
+    peak * (ahat_norm.unwrap_or_else(|| norm2(ahat)) * h).exp()
 }
 
 /// The last window is used only if its predicted error is at most this part of r0; an earlier
@@ -97,6 +97,21 @@ pub fn choose_window(
     b: &Profile,
     r0: f64,
     l: usize,
+    overridden: &mut Vec<String>,
+) -> Result<WindowChoice> {
+    choose_window_with(sys, l_gain, spec, horizon, b, r0, l, None, overridden)
+}
+
+/// [`choose_window`] given ‖Ã − L C‖₂ where the caller has it (one SVD of n̄×n̄ less).
+pub(super) fn choose_window_with(
+    sys: &MultiPlant,
+    l_gain: &DMatrix<f64>,
+    spec: &ControllerSpec,
+    horizon: f64,
+    b: &Profile,
+    r0: f64,
+    l: usize,
+    ahat_norm: Option<f64>,
     overridden: &mut Vec<String>,
 ) -> Result<WindowChoice> {
     use oism_core::finite_time::{ErrorModel, Window};
@@ -235,18 +250,10 @@ pub fn choose_window(
     // direction), kept when their predicted error is a small part of the prior's r0.
     let mut all = vec![last.clone()];
     let mut stored = last.points * n * p;
+    let mut ks = vec![];
     let mut k = last.window * 7 / 10;
     loop {
-        // The storage cap is checked before the (SVD) work of a window.
-        let (window, _, points) = shape(k);
-        if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
-            if let Ok(w) = build_with(k, early_floor) {
-                if w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0) {
-                    stored += w.points * n * p;
-                    all.insert(0, w);
-                }
-            }
-        }
+        ks.push(k);
         // y(0) alone (k = 0) only without designed noise: with noise x̂(0) stays the prior
         // x̃(0), never worse whatever the noise draws.
         if k == 0 || (k == 1 && spec.noise > 0.0) {
@@ -254,10 +261,38 @@ pub fn choose_window(
         }
         k = if k <= 2 { k - 1 } else { k * 7 / 10 };
     }
+    // The windows are independent: built in parallel (each an SVD least squares, most of
+    // this function's time at N = 64), every one the loop below could keep; which are kept is
+    // decided in order, as one at a time.
+    let built: Vec<Option<Result<WindowReport>>> = {
+        use rayon::prelude::*;
+        crate::interrupt::parallel(|wk| {
+            Ok(ks
+                .par_iter()
+                .map(|&k| {
+                    let (window, _, points) = shape(k);
+                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX)
+                        .then(|| wk.run(|| build_with(k, early_floor)))
+                })
+                .collect())
+        })?
+    };
+    for (&k, w) in ks.iter().zip(built) {
+        // The storage cap is checked before the (SVD) work of a window.
+        let (window, _, points) = shape(k);
+        if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
+            if let Some(Ok(w)) = w {
+                if w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0) {
+                    stored += w.points * n * p;
+                    all.insert(0, w);
+                }
+            }
+        }
+    }
     // The run-time check of each full-rank window: its error is designed below
     // ESTIMATE_MARGIN·e_i·G (what β covers), so the output residual stays below ‖C‖ times that
     // plus the noise (6σ per output).
-    let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), last.t);
+    let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), ahat_norm, last.t);
     let c_norm = norm2(&sys.c);
     for w in &mut all {
         // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error. The

@@ -106,7 +106,8 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     };
     // The finite-time window (its estimate is used from t_c on).
     let ft = if injection == InjectionKind::FiniteTime {
-        Some(choose_window(
+        // Â's norm is the envelope's (the same Ã − L C to the bit).
+        Some(finite_time::choose_window_with(
             sys,
             &l_gain,
             spec,
@@ -114,6 +115,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
             &bounds.b,
             r0,
             l,
+            bounds.ahat_norm,
             &mut overridden,
         )?)
     } else {
@@ -157,7 +159,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     let warnings = report::warnings(h_conditioning, h_pinv_norm, l, ft.as_ref());
     let r_bound0 = match spec.bound {
         BoundKind::Lyapunov => kappa * r0,
-        BoundKind::Envelope => r0 * (norm2(&ahat) * h).exp(),
+        BoundKind::Envelope => r0 * (bounds.ahat_norm.unwrap_or_else(|| norm2(&ahat)) * h).exp(),
     };
     let beta_fallback = sliding::beta_fallback(spec, &grid, ft.is_some(), &bounds)?;
     let luenberger::Projections {
