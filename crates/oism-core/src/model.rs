@@ -43,6 +43,7 @@ pub struct StackedPlant {
     gca: DMatrix<f64>,
     cb: DMatrix<f64>,
     atb: DMatrix<f64>,
+    a_tilde: DMatrix<f64>,
     l: usize,
     h: DMatrix<f64>,
     h_pinv: DMatrix<f64>,
@@ -60,8 +61,18 @@ pub struct StackedPlant {
 impl StackedPlant {
     /// Stacks the plants; checks shapes, finiteness, A4 (`rank CB = m`) and A5 through the
     /// observability of `(Ã, C)` (the full A1/A5 diagnostics, with the invariant zeros, are in
-    /// `oism_design::MultiPlant`).
+    /// `oism_design::MultiPlant`, which passes them in through [`Self::with_check`]).
     pub fn new(blocks: Vec<PlantBlocks>) -> Result<Self> {
+        Self::with_check(blocks, |_, _| Ok(()))
+    }
+
+    /// [`Self::new`] with a caller's check of `(Ã, C)` run once `Ã` is formed and before the
+    /// observability index is searched: the design code's A5 diagnostics (the invariant zeros)
+    /// sit there, so that every check runs in one order on one set of matrices.
+    pub fn with_check(
+        blocks: Vec<PlantBlocks>,
+        check: impl FnOnce(&DMatrix<f64>, &DMatrix<f64>) -> Result<()>,
+    ) -> Result<Self> {
         if blocks.is_empty() {
             return Err(Error::value("plants", "at least one plant is needed"));
         }
@@ -116,38 +127,28 @@ impl StackedPlant {
                 .copy_from(&bl.c);
         }
         let cb = &c * &b;
+        overflow_check("C B", &cb)?;
         let rank_cb = num::rank(&cb);
         if rank_cb < m {
             return Err(Error::Assumption {
                 assumption: "A4",
-                message: format!("rank(CB) = {rank_cb} < m = {m}"),
+                message: format!(
+                    "rank(CB) = {rank_cb} < m = {m}: the OISM needs CB of full column rank"
+                ),
             });
         }
         let g = num::pinv(&cb);
+        overflow_check("(C B)⁺", &g)?;
         let gc = &g * &c;
         let gca = &gc * &a;
+        // Ã = A − B (G C A): the order of the loop's structured product (`a_tilde_into`).
         let a_tilde = &a - &b * &gca;
-        let atb = &a_tilde * &b;
-        // Observability index of (Ã, C) and H.
-        let mut rows: Vec<DMatrix<f64>> = vec![c.clone()];
-        let mut found = None;
-        for l in 1..=n {
-            let next = rows[l - 1].clone() * &a_tilde;
-            rows.push(next);
-            let mut h = DMatrix::zeros((l + 1) * p, n);
-            for (k, r) in rows.iter().enumerate() {
-                h.rows_mut(k * p, p).copy_from(r);
-            }
-            if num::rank(&h) == n {
-                found = Some((l, h));
-                break;
-            }
-        }
-        let (l, h) = found.ok_or_else(|| Error::Assumption {
-            assumption: "A5",
-            message: "(Ã, C) is not observable: the triple (A, B, C) has invariant zeros".into(),
-        })?;
+        overflow_check("Ã = (I − B (CB)⁺ C) A", &a_tilde)?;
+        check(&a_tilde, &c)?;
+        let (l, h) = observability_index(&a_tilde, &c)?;
         let h_pinv = num::pinv(&h);
+        overflow_check("H⁺", &h_pinv)?;
+        let atb = &a_tilde * &b;
         let rm = num::row_major;
         Ok(StackedPlant {
             a_rm: blocks.iter().map(|bl| rm(&bl.a)).collect(),
@@ -170,6 +171,7 @@ impl StackedPlant {
             gca,
             cb,
             atb,
+            a_tilde,
             l,
             h,
             h_pinv,
@@ -258,9 +260,13 @@ impl StackedPlant {
         }
         c
     }
-    /// Dense `Ã`.
+    /// `Ã = A − B (G C A)` (n̄×n̄), as formed once at construction.
+    pub fn a_tilde(&self) -> &DMatrix<f64> {
+        &self.a_tilde
+    }
+    /// Dense `Ã` (a copy of [`Self::a_tilde`]).
     pub fn a_tilde_dense(&self) -> DMatrix<f64> {
-        self.a_dense() - &self.b * &self.gca
+        self.a_tilde.clone()
     }
 
     /// `out = A x`, block by block. Allocation-free.
@@ -376,6 +382,51 @@ impl StackedPlant {
         }
         worst
     }
+}
+
+/// The error for a derived matrix that is not finite although every input is: the plants'
+/// entries are too large (or too disparate) for floating point.
+pub fn overflow_error(what: &str) -> Error {
+    Error::value(
+        "plants",
+        format!("{what} overflows (is not finite): the plants' matrices are too badly scaled for floating point; rescale the states or time"),
+    )
+}
+
+fn overflow_check(what: &str, m: &DMatrix<f64>) -> Result<()> {
+    if num::all_finite(m) {
+        Ok(())
+    } else {
+        Err(overflow_error(what))
+    }
+}
+
+/// The least l ≥ 1 with rank `H = [C; CÃ; …; CÃ^l] = n̄`, and that H. A power `C Ã^k` that
+/// overflows is an error of the plants' scale; no such l (up to n̄) is A5 failing.
+pub fn observability_index(
+    a_tilde: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+) -> Result<(usize, DMatrix<f64>)> {
+    let (n, p) = (a_tilde.nrows(), c.nrows());
+    let mut rows: Vec<DMatrix<f64>> = vec![c.clone()];
+    for l in 1..=n {
+        let next = &rows[l - 1] * a_tilde;
+        if !num::all_finite(&next) {
+            return Err(overflow_error("the observability matrix [C; C Ã; …]"));
+        }
+        rows.push(next);
+        let mut h = DMatrix::zeros((l + 1) * p, n);
+        for (k, r) in rows.iter().enumerate() {
+            h.rows_mut(k * p, p).copy_from(r);
+        }
+        if num::rank(&h) == n {
+            return Ok((l, h));
+        }
+    }
+    Err(Error::Assumption {
+        assumption: "A5",
+        message: "the observability matrix of (Ã, C) is numerically rank deficient: (Ã, C) is not observable, so the triple (A, B, C) has invariant zeros".into(),
+    })
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! The plants and the extended system (docs/method.md §1), with the assumption checks A1, A4 and A5.
 use crate::linalg::{self, blkdiag, check_psd, check_shape};
 use nalgebra::{Complex, DMatrix, DVector};
-use oism_core::{Error, Result};
+use oism_core::{Error, PlantBlocks, Result, StackedPlant};
 use std::fmt;
 use std::sync::Arc;
 
@@ -139,7 +139,8 @@ impl Plant {
 }
 
 /// N plants stacked (docs/method.md §1): `A = blkdiag(A_a)`, `B = [B_1; ...]`, `C = blkdiag(C_a)`, with the
-/// quantities every later stage needs, computed once.
+/// quantities every later stage needs, computed once by the core's
+/// [`oism_core::StackedPlant`] (held in the value, see [`MultiPlant::stacked`]).
 #[derive(Clone, Debug)]
 pub struct MultiPlant {
     /// The plants.
@@ -166,6 +167,9 @@ pub struct MultiPlant {
     pub x_offsets: Vec<usize>,
     /// Output offsets of each plant (N+1 entries).
     pub y_offsets: Vec<usize>,
+    /// The core's stacked plant, which computed `g` … `h_pinv` (the fields are its copies, for
+    /// the design code's dense algebra).
+    stacked: StackedPlant,
 }
 
 impl MultiPlant {
@@ -189,84 +193,43 @@ impl MultiPlant {
         for (i, p) in plants.iter().enumerate() {
             check_a1(i, p)?;
         }
-        let mut x_offsets = vec![0];
-        let mut y_offsets = vec![0];
-        for p in &plants {
-            x_offsets.push(x_offsets.last().unwrap() + p.n());
-            y_offsets.push(y_offsets.last().unwrap() + p.p());
-        }
-        let (nb, pb) = (*x_offsets.last().unwrap(), *y_offsets.last().unwrap());
-        let a = blkdiag(&plants.iter().map(|p| &p.a).collect::<Vec<_>>());
-        let c = blkdiag(&plants.iter().map(|p| &p.c).collect::<Vec<_>>());
-        let mut b = DMatrix::zeros(nb, m);
-        for (i, p) in plants.iter().enumerate() {
-            b.view_mut((x_offsets[i], 0), (p.n(), m)).copy_from(&p.b);
-        }
-        let cb = &c * &b;
-        overflow_check("C B", &cb)?;
-        let rank_cb = linalg::rank(&cb);
-        if rank_cb < m {
-            return Err(Error::Assumption {
-                assumption: "A4",
-                message: format!(
-                    "rank(CB) = {rank_cb} < m = {m}: the OISM needs CB of full column rank"
-                ),
-            });
-        }
-        let g = linalg::pinv(&cb);
-        overflow_check("(C B)⁺", &g)?;
-        let a_tilde = (DMatrix::identity(nb, nb) - &b * (&g * &c)) * &a;
-        overflow_check("Ã = (I − B (CB)⁺ C) A", &a_tilde)?;
-        if pb == m {
-            return Err(Error::Assumption {
-                assumption: "A5",
-                message: format!(
-                    "p̄ = m = {m}: with rank(CB) = m (A4) the triple (A, B, C) then has invariant zeros, so A4 and A5 cannot both hold; A5 needs more outputs than inputs (p̄ > m)"
-                ),
-            });
-        }
-        let obs = linalg::krylov_basis(&a_tilde.transpose(), &c.transpose());
-        if obs.ncols() < nb {
-            let zeros = unobservable_eigenvalues(&a_tilde, &c, nb - obs.ncols());
-            return Err(Error::Assumption {
-                assumption: "A5",
-                message: format!(
-                    "(Ã, C) is not observable (rank {} < n̄ = {nb}), so the triple (A, B, C) has invariant zeros: {}",
-                    obs.ncols(),
-                    format_zeros(&zeros)
-                ),
-            });
-        }
-        let (l, h) = observability_index(&a_tilde, &c).ok_or_else(|| {
-            // A power C Ã^k that overflows is the plants' scale, not a failed assumption.
-            let mut blk = c.clone();
-            for _ in 0..nb {
-                blk = &blk * &a_tilde;
-                if !linalg::all_finite(&blk) {
-                    return overflow_error("the observability matrix [C; C Ã; …]");
-                }
-            }
-            Error::Assumption {
-                assumption: "A5",
-                message: "the observability matrix of (Ã, C) is numerically rank deficient".into(),
-            }
-        })?;
-        let h_pinv = linalg::pinv(&h);
-        overflow_check("H⁺", &h_pinv)?;
+        // The stacking, G, Ã, l, H and H⁺ are the core's (one model); the A5 diagnostics with
+        // the invariant zeros run inside it, once Ã is formed.
+        let (pb, nb) = (
+            plants.iter().map(Plant::p).sum::<usize>(),
+            plants.iter().map(Plant::n).sum::<usize>(),
+        );
+        let blocks = plants
+            .iter()
+            .map(|p| PlantBlocks {
+                a: p.a.clone(),
+                b: p.b.clone(),
+                c: p.c.clone(),
+            })
+            .collect();
+        let stacked =
+            StackedPlant::with_check(blocks, |a_tilde, c| check_a5(a_tilde, c, pb, nb, m))?;
         Ok(MultiPlant {
             plants,
             r: linalg::sym(&r),
-            a,
-            b,
-            c,
-            g,
-            a_tilde,
-            observability_index: l,
-            h,
-            h_pinv,
-            x_offsets,
-            y_offsets,
+            a: stacked.a_dense(),
+            b: stacked.b().clone(),
+            c: stacked.c_dense(),
+            g: stacked.g().clone(),
+            a_tilde: stacked.a_tilde().clone(),
+            observability_index: stacked.observability_index(),
+            h: stacked.h().clone(),
+            h_pinv: stacked.h_pinv().clone(),
+            x_offsets: stacked.x_offsets().to_vec(),
+            y_offsets: stacked.y_offsets().to_vec(),
+            stacked,
         })
+    }
+
+    /// The core's stacked plant that the fields above are copied from (what a
+    /// `oism_core::Controller` of this system builds from its configuration).
+    pub fn stacked(&self) -> &StackedPlant {
+        &self.stacked
     }
 
     /// Number of plants.
@@ -328,21 +291,37 @@ impl MultiPlant {
     }
 }
 
-/// The error for a derived matrix that is not finite although every input is: the plants'
-/// entries are too large (or too disparate) for floating point.
-fn overflow_error(what: &str) -> Error {
-    Error::value(
-        "plants",
-        format!("{what} overflows (is not finite): the plants' matrices are too badly scaled for floating point; rescale the states or time"),
-    )
-}
-
-fn overflow_check(what: &str, m: &DMatrix<f64>) -> Result<()> {
-    if linalg::all_finite(m) {
-        Ok(())
-    } else {
-        Err(overflow_error(what))
+/// A5 as the design code explains it, run by the core between forming Ã and searching the
+/// observability index: p̄ = m (which with A4 forces invariant zeros) and the unobservable
+/// subspace of (Ã, C), whose eigenvalues are the invariant zeros.
+fn check_a5(
+    a_tilde: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    pb: usize,
+    nb: usize,
+    m: usize,
+) -> Result<()> {
+    if pb == m {
+        return Err(Error::Assumption {
+            assumption: "A5",
+            message: format!(
+                "p̄ = m = {m}: with rank(CB) = m (A4) the triple (A, B, C) then has invariant zeros, so A4 and A5 cannot both hold; A5 needs more outputs than inputs (p̄ > m)"
+            ),
+        });
     }
+    let obs = linalg::krylov_basis(&a_tilde.transpose(), &c.transpose());
+    if obs.ncols() < nb {
+        let zeros = unobservable_eigenvalues(a_tilde, c, nb - obs.ncols());
+        return Err(Error::Assumption {
+            assumption: "A5",
+            message: format!(
+                "(Ã, C) is not observable (rank {} < n̄ = {nb}), so the triple (A, B, C) has invariant zeros: {}",
+                obs.ncols(),
+                format_zeros(&zeros)
+            ),
+        });
+    }
+    Ok(())
 }
 
 fn check_a1(i: usize, p: &Plant) -> Result<()> {
@@ -364,29 +343,13 @@ fn check_a1(i: usize, p: &Plant) -> Result<()> {
     Ok(())
 }
 
-/// The least l ≥ 1 with rank [C; CÃ; ...; CÃ^l] = n̄, and that matrix.
+/// The least l ≥ 1 with rank [C; CÃ; ...; CÃ^l] = n̄, and that matrix (None if there is none
+/// or a power overflows; [`oism_core::model::observability_index`] says which).
 pub fn observability_index(
     a_tilde: &DMatrix<f64>,
     c: &DMatrix<f64>,
 ) -> Option<(usize, DMatrix<f64>)> {
-    let n = a_tilde.nrows();
-    let p = c.nrows();
-    let mut blocks = vec![c.clone()];
-    for l in 1..=n {
-        let next = blocks.last().unwrap() * a_tilde;
-        if !linalg::all_finite(&next) {
-            return None;
-        }
-        blocks.push(next);
-        let mut h = DMatrix::zeros((l + 1) * p, n);
-        for (k, b) in blocks.iter().enumerate() {
-            h.rows_mut(k * p, p).copy_from(b);
-        }
-        if linalg::rank(&h) == n {
-            return Some((l, h));
-        }
-    }
-    None
+    oism_core::model::observability_index(a_tilde, c).ok()
 }
 
 /// Eigenvalues of Ã restricted to the unobservable subspace of (Ã, C), which has dimension `dim`.
