@@ -382,76 +382,122 @@ pub struct Deprecation {
     pub new: Option<String>,
 }
 
-/// The flat keys of earlier releases.
-pub const LEGACY_KEYS: &[&str] = &[
-    "preset",
-    "beta",
-    "M",
-    "L",
-    "tau",
-    "filter_order",
-    "injection",
-    "coordinates",
-    "bound",
-    "time_varying",
-    "lag_compensation",
-    "delta_term",
-    "eps_s",
-    "beta_margin",
-    "m_margin",
-    "m_floor",
-    "kappa",
-    "eta",
-    "st_alpha",
-    "st_lambda",
-    "lipschitz",
-    "divergence_limit",
-    "t_c",
-    "noise",
-    "u1",
-    "u1_width",
-];
-
-/// Where each flat key went: the nested path, `None` for the estimator's own parameters
-/// (their path depends on the estimator, see [`estimator_key`]).
-fn legacy_path(key: &str) -> Option<&'static str> {
-    Some(match key {
-        "preset" => "preset",
-        "divergence_limit" => "divergence_limit",
-        "L" => "observer.L",
-        "tau" => "observer.tau",
-        "filter_order" => "observer.filter_order",
-        "coordinates" => "observer.coordinates",
-        "lag_compensation" => "observer.lag_compensation",
-        "injection" => "observer.estimator.kind",
-        "beta" => "sliding.beta",
-        "eps_s" => "sliding.eps_s",
-        "beta_margin" => "sliding.margin",
-        "u1" | "u1_width" => "sliding.switching",
-        "bound" => "bound.kind",
-        "kappa" => "bound.kappa",
-        "eta" => "bound.eta",
-        "time_varying" => "bound.time_varying",
-        _ => return None,
-    })
+/// How a flat key that has no effect (another estimator's parameter) is still checked: as a
+/// value of its type, as before.
+#[derive(Clone, Copy)]
+enum Check {
+    Profiles,
+    Profile,
+    Bool,
+    Number,
+    Positive,
+    NonNegative,
 }
 
-/// The estimator that owns a flat key and its name there.
+/// Where a flat key of earlier releases went.
+#[derive(Clone, Copy)]
+enum Moved {
+    /// To one nested path.
+    To(&'static str),
+    /// To `observer.estimator.<name>` of the estimators that own it (with another estimator
+    /// it has no effect, but is checked).
+    Estimator(&'static [&'static str], &'static str, Check),
+    /// `injection`: `observer.estimator.kind`, set once the parameters are placed.
+    Kind,
+    /// `u1`, `u1_width`: this field of `sliding.switching`.
+    Switching(&'static str),
+}
+
+const HIERARCHY: &[&str] = &["unit_vector", "super_twisting"];
+const MARGINS: &[&str] = &["unit_vector", "super_twisting", "differentiator"];
+
+/// The flat keys of earlier releases and where each went: the one table of the translation
+/// (input keys, their notes, the names of their errors, and the flat report's estimator keys).
+const FLAT: &[(&str, Moved)] = &[
+    ("preset", Moved::To("preset")),
+    ("beta", Moved::To("sliding.beta")),
+    (
+        "M",
+        Moved::Estimator(&["unit_vector"], "M", Check::Profiles),
+    ),
+    ("L", Moved::To("observer.L")),
+    ("tau", Moved::To("observer.tau")),
+    ("filter_order", Moved::To("observer.filter_order")),
+    ("injection", Moved::Kind),
+    ("coordinates", Moved::To("observer.coordinates")),
+    ("bound", Moved::To("bound.kind")),
+    ("time_varying", Moved::To("bound.time_varying")),
+    ("lag_compensation", Moved::To("observer.lag_compensation")),
+    (
+        "delta_term",
+        Moved::Estimator(HIERARCHY, "delta_term", Check::Bool),
+    ),
+    ("eps_s", Moved::To("sliding.eps_s")),
+    ("beta_margin", Moved::To("sliding.margin")),
+    (
+        "m_margin",
+        Moved::Estimator(MARGINS, "margin", Check::Number),
+    ),
+    ("m_floor", Moved::Estimator(MARGINS, "floor", Check::Number)),
+    ("kappa", Moved::To("bound.kappa")),
+    ("eta", Moved::To("bound.eta")),
+    (
+        "st_alpha",
+        Moved::Estimator(&["super_twisting"], "alpha", Check::Profiles),
+    ),
+    (
+        "st_lambda",
+        Moved::Estimator(&["super_twisting"], "lambda", Check::Profiles),
+    ),
+    (
+        "lipschitz",
+        Moved::Estimator(&["differentiator"], "lipschitz", Check::Profile),
+    ),
+    ("divergence_limit", Moved::To("divergence_limit")),
+    (
+        "t_c",
+        Moved::Estimator(&["finite_time"], "t_c", Check::Positive),
+    ),
+    (
+        "noise",
+        Moved::Estimator(&["finite_time"], "noise", Check::NonNegative),
+    ),
+    ("u1", Moved::Switching("law")),
+    ("u1_width", Moved::Switching("width")),
+];
+
+/// The flat keys of earlier releases (the keys of the translation table).
+pub const LEGACY_KEYS: &[&str] = &{
+    let mut keys = [""; FLAT.len()];
+    let mut i = 0;
+    while i < FLAT.len() {
+        keys[i] = FLAT[i].0;
+        i += 1;
+    }
+    keys
+};
+
+fn moved(key: &str) -> Option<Moved> {
+    FLAT.iter().find(|(k, _)| *k == key).map(|(_, m)| *m)
+}
+
+/// Where a flat key went, `None` for the estimator's own parameters (their path depends on
+/// the estimator, see [`estimator_key`]).
+fn legacy_path(key: &str) -> Option<&'static str> {
+    match moved(key)? {
+        Moved::To(path) => Some(path),
+        Moved::Kind => Some("observer.estimator.kind"),
+        Moved::Switching(_) => Some("sliding.switching"),
+        Moved::Estimator(..) => None,
+    }
+}
+
+/// The estimators that own a flat key and its name there.
 fn estimator_key(key: &str) -> Option<(&'static [&'static str], &'static str)> {
-    const HIERARCHY: &[&str] = &["unit_vector", "super_twisting"];
-    const MARGINS: &[&str] = &["unit_vector", "super_twisting", "differentiator"];
-    Some(match key {
-        "t_c" => (&["finite_time"], "t_c"),
-        "noise" => (&["finite_time"], "noise"),
-        "M" => (&["unit_vector"], "M"),
-        "st_alpha" => (&["super_twisting"], "alpha"),
-        "st_lambda" => (&["super_twisting"], "lambda"),
-        "lipschitz" => (&["differentiator"], "lipschitz"),
-        "delta_term" => (HIERARCHY, "delta_term"),
-        "m_margin" => (MARGINS, "margin"),
-        "m_floor" => (MARGINS, "floor"),
-        _ => return None,
-    })
+    match moved(key)? {
+        Moved::Estimator(owners, name, _) => Some((owners, name)),
+        _ => None,
+    }
 }
 
 /// Whether a `gains=` object is in the flat form of earlier releases (a key only it has, or
@@ -504,33 +550,31 @@ fn translate(o: &Map<String, Value>) -> Result<(Value, Vec<Deprecation>)> {
     };
     let mut has_params = false;
     for (k, v) in o {
-        match k.as_str() {
-            "u1" | "u1_width" => continue,
-            "injection" => continue,
-            _ => {}
-        }
-        if let Some(path) = legacy_path(k) {
-            insert(&mut root, path, v.clone());
-            notes.push(Deprecation {
-                old: k.clone(),
-                new: (path != k).then(|| path.to_string()),
-            });
-        } else if let Some((owners, name)) = estimator_key(k) {
-            if owners.contains(&kind) {
-                insert(&mut root, &format!("observer.estimator.{name}"), v.clone());
-                has_params = true;
+        match moved(k) {
+            Some(Moved::To(path)) => {
+                insert(&mut root, path, v.clone());
                 notes.push(Deprecation {
                     old: k.clone(),
-                    new: Some(format!("observer.estimator.{name} (kind {kind:?})")),
-                });
-            } else {
-                // No effect with this estimator, but checked as before.
-                check_unused(k, v)?;
-                notes.push(Deprecation {
-                    old: k.clone(),
-                    new: None,
+                    new: (path != k).then(|| path.to_string()),
                 });
             }
+            Some(Moved::Estimator(owners, name, check)) => {
+                let new = if owners.contains(&kind) {
+                    insert(&mut root, &format!("observer.estimator.{name}"), v.clone());
+                    has_params = true;
+                    Some(format!("observer.estimator.{name} (kind {kind:?})"))
+                } else {
+                    // No effect with this estimator, but checked as before.
+                    check_unused(k, check, v)?;
+                    None
+                };
+                notes.push(Deprecation {
+                    old: k.clone(),
+                    new,
+                });
+            }
+            // The estimator's kind and u1 once the rest is placed (below).
+            Some(Moved::Kind | Moved::Switching(_)) | None => {}
         }
     }
     if has_params || named.is_some() {
@@ -573,14 +617,11 @@ fn translate(o: &Map<String, Value>) -> Result<(Value, Vec<Deprecation>)> {
             s.insert("width".into(), w.clone());
         }
         insert(&mut root, "sliding.switching", Value::Object(s));
-        for (k, new) in [
-            ("u1", "sliding.switching.law"),
-            ("u1_width", "sliding.switching.width"),
-        ] {
-            if o.contains_key(k) {
+        for (k, m) in FLAT {
+            if let (Moved::Switching(field), true) = (m, o.contains_key(*k)) {
                 notes.push(Deprecation {
-                    old: k.into(),
-                    new: Some(new.into()),
+                    old: (*k).into(),
+                    new: Some(format!("sliding.switching.{field}")),
                 });
             }
         }
@@ -589,11 +630,19 @@ fn translate(o: &Map<String, Value>) -> Result<(Value, Vec<Deprecation>)> {
 }
 
 /// A flat key of another estimator's than the one in use: still a value of its type.
-fn check_unused(k: &str, v: &Value) -> Result<()> {
+fn check_unused(k: &str, check: Check, v: &Value) -> Result<()> {
     let name = format!("gains.{k}");
     let err = |e: serde_json::Error| Error::value(&name, profile_message(&e.to_string()));
-    match k {
-        "M" | "st_alpha" | "st_lambda" => {
+    let number = |ok: fn(f64) -> bool| -> Result<()> {
+        let x = serde_json::from_value::<f64>(v.clone()).map_err(err)?;
+        if ok(x) {
+            Ok(())
+        } else {
+            Err(Error::value(&name, format!("out of range, got {x}")))
+        }
+    };
+    match check {
+        Check::Profiles => {
             let ps = serde_json::from_value::<Profiles>(v.clone()).map_err(err)?;
             if ps.to_vec().is_empty() {
                 return Err(Error::value(&name, "must not be empty"));
@@ -601,26 +650,16 @@ fn check_unused(k: &str, v: &Value) -> Result<()> {
             for (i, p) in ps.to_vec().iter().enumerate() {
                 p.validate(&format!("{name}[{i}]"))?;
             }
+            Ok(())
         }
-        "lipschitz" => {
-            profile(v, &name)?;
-        }
-        "delta_term" => {
-            serde_json::from_value::<bool>(v.clone()).map_err(err)?;
-        }
-        _ => {
-            let x = serde_json::from_value::<f64>(v.clone()).map_err(err)?;
-            let ok = match k {
-                "t_c" => x.is_finite() && x > 0.0,
-                "noise" => x.is_finite() && x >= 0.0,
-                _ => true,
-            };
-            if !ok {
-                return Err(Error::value(&name, format!("out of range, got {x}")));
-            }
-        }
+        Check::Profile => profile(v, &name).map(|_| ()),
+        Check::Bool => serde_json::from_value::<bool>(v.clone())
+            .map(|_| ())
+            .map_err(err),
+        Check::Number => number(|_| true),
+        Check::Positive => number(|x| x.is_finite() && x > 0.0),
+        Check::NonNegative => number(|x| x.is_finite() && x >= 0.0),
     }
-    Ok(())
 }
 
 /// The flat key a nested path came from, for naming an error in a flat object's terms.
@@ -630,6 +669,55 @@ fn legacy_name(path: &str, notes: &[Deprecation]) -> Option<String> {
         let new = new.split(' ').next().unwrap_or(new);
         (new == path).then(|| d.old.clone())
     })
+}
+
+/// The path (`"tau"`, `"estimator.M"`, `""` for the value itself) and message of the first
+/// error of `v` as a `T` (None if it is one). The fields of an internally tagged variant (the
+/// estimator, the switching law) are tried one at a time, since serde reads such a variant
+/// from a buffer that keeps no path.
+fn field_error<T: serde::de::DeserializeOwned>(v: &Value) -> Option<(String, String)> {
+    let e = serde_path_to_error::deserialize::<_, Option<T>>(v.clone()).err()?;
+    let message = profile_message(&e.inner().to_string());
+    let mut path = e.path().to_string();
+    if path == "." {
+        path.clear();
+    }
+    let at = if path.is_empty() {
+        Some(v)
+    } else {
+        path.split('.').try_fold(v, |v, k| v.get(k))
+    };
+    let deeper = at.and_then(|at| match path.rsplit('.').next().unwrap_or("") {
+        "estimator" => tagged_field::<Estimator>(at, "kind"),
+        "switching" => tagged_field::<SwitchingLaw>(at, "law"),
+        _ => None,
+    });
+    if let Some(f) = deeper {
+        path = format!("{path}.{f}");
+    }
+    Some((path, message))
+}
+
+/// The first field of an internally tagged object `{tag: .., ..}` that fails on its own (the
+/// tag itself if the variant is unknown).
+fn tagged_field<T: serde::de::DeserializeOwned>(v: &Value, tag: &str) -> Option<String> {
+    let o = v.as_object()?;
+    let t = o.get(tag)?;
+    let with = |field: Option<(&String, &Value)>| {
+        let mut one = Map::new();
+        one.insert(tag.into(), t.clone());
+        if let Some((k, x)) = field {
+            one.insert(k.clone(), x.clone());
+        }
+        serde_json::from_value::<T>(Value::Object(one)).is_err()
+    };
+    if with(None) {
+        return Some(tag.into());
+    }
+    o.iter()
+        .filter(|(k, _)| *k != tag)
+        .find(|&f| with(Some(f)))
+        .map(|(k, _)| k.clone())
 }
 
 impl GainOptions {
@@ -670,7 +758,15 @@ impl GainOptions {
         } else {
             (v.clone(), vec![])
         };
-        let name = |part: &str| {
+        // An error names its field: `gains.<path>` (the flat key it came from in a flat object).
+        let name = |path: &str| {
+            if notes.is_empty() {
+                return format!("gains.{path}");
+            }
+            if let Some(k) = legacy_name(path, &notes) {
+                return format!("gains.{k}");
+            }
+            let part = path.split('.').next().unwrap_or(path);
             let flat = notes.iter().map(|d| d.old.as_str()).find(|k| {
                 legacy_path(k).is_some_and(|p| p.split('.').next() == Some(part))
                     || (part == "observer" && estimator_key(k).is_some())
@@ -694,20 +790,21 @@ impl GainOptions {
         }
         let part = |k: &str| n.get(k).cloned().unwrap_or(Value::Null);
         let de = |k: &str| -> Result<()> {
-            fn check<T: serde::de::DeserializeOwned>(v: Value, name: String) -> Result<()> {
-                serde_json::from_value::<Option<T>>(v)
-                    .map(|_| ())
-                    .map_err(|e| Error::value(&name, profile_message(&e.to_string())))
-            }
-            match k {
-                "preset" => check::<Preset>(part(k), name(k)),
-                "observer" => check::<ObserverOptions>(part(k), name(k)),
-                "sliding" => check::<SlidingOptions>(part(k), name(k)),
-                "bound" => check::<BoundOptions>(part(k), name(k)),
-                _ => check::<f64>(part(k), name(k)),
+            let v = part(k);
+            let r = match k {
+                "preset" => field_error::<Preset>(&v),
+                "observer" => field_error::<ObserverOptions>(&v),
+                "sliding" => field_error::<SlidingOptions>(&v),
+                "bound" => field_error::<BoundOptions>(&v),
+                _ => field_error::<f64>(&v),
+            };
+            match r {
+                None => Ok(()),
+                Some((path, message)) if path.is_empty() => Err(Error::value(&name(k), message)),
+                Some((path, message)) => Err(Error::value(&name(&format!("{k}.{path}")), message)),
             }
         };
-        // Each part on its own first, so that an error names its part.
+        // Each part on its own first, so that an error names its field.
         for k in ["preset", "observer", "sliding", "bound", "divergence_limit"] {
             de(k)?;
         }
@@ -997,30 +1094,14 @@ pub fn nest(mut flat: Map<String, Value>, cfg: &ControllerConfig) -> Value {
     let kind_s = kind.as_str().unwrap_or("").to_string();
     let mut est = Map::new();
     est.insert("kind".into(), kind);
-    let own: &[(&str, &str)] = match kind_s.as_str() {
-        "finite_time" => &[("t_c", "t_c"), ("noise", "noise")],
-        "unit_vector" => &[
-            ("m", "M"),
-            ("delta_term", "delta_term"),
-            ("m_margin", "margin"),
-            ("m_floor", "floor"),
-        ],
-        "super_twisting" => &[
-            ("st_alpha", "alpha"),
-            ("st_lambda", "lambda"),
-            ("delta_term", "delta_term"),
-            ("m_margin", "margin"),
-            ("m_floor", "floor"),
-        ],
-        "differentiator" => &[
-            ("lipschitz", "lipschitz"),
-            ("m_margin", "margin"),
-            ("m_floor", "floor"),
-        ],
-        _ => &[],
-    };
-    for (from, to) in own {
-        est.insert((*to).into(), take(from));
+    // The estimator's own fields, from the translation table (the record's field of "M" is "m").
+    for (flat_key, m) in FLAT {
+        if let Moved::Estimator(owners, name, _) = m {
+            if owners.contains(&kind_s.as_str()) {
+                let from = if *flat_key == "M" { "m" } else { flat_key };
+                est.insert((*name).into(), take(from));
+            }
+        }
     }
     let mut observer = Map::new();
     observer.insert(
@@ -1126,15 +1207,15 @@ mod tests {
     }
 
     #[test]
-    fn unknown_keys_and_foreign_parameters_are_refused_by_their_part() {
+    fn unknown_keys_and_foreign_parameters_are_refused_by_their_field() {
         for (bad, name) in [
-            (json!({"observer": {"tauu": 1.0}}), "gains.observer"),
+            (json!({"observer": {"tauu": 1.0}}), "gains.observer.tauu"),
             (
                 json!({"observer": {"estimator": {"kind": "finite_time", "M": 1.0}}}),
-                "gains.observer",
+                "gains.observer.estimator.M",
             ),
-            (json!({"sliding": {"beta": "x"}}), "gains.sliding"),
-            (json!({"bound": {"kind": "tight"}}), "gains.bound"),
+            (json!({"sliding": {"beta": "x"}}), "gains.sliding.beta"),
+            (json!({"bound": {"kind": "tight"}}), "gains.bound.kind"),
             (json!({"nope": 1}), "gains"),
             (json!({"observer": {"tau": 1e-4}}), "gains.observer.tau"),
             (
@@ -1146,6 +1227,85 @@ mod tests {
             match spec(bad.clone()) {
                 Err(Error::Value { name: n, .. }) | Err(Error::Shape { name: n, .. }) => {
                     assert_eq!(n, name, "{bad}")
+                }
+                other => panic!("{bad}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_bad_type_or_choice_is_named_by_its_field_and_says_what_is_wrong() {
+        for (bad, name, says) in [
+            (
+                json!({"observer": {"tau": "x"}}),
+                "gains.observer.tau",
+                "invalid type: string \"x\", expected f64",
+            ),
+            (
+                json!({"observer": {"filter_order": -1}}),
+                "gains.observer.filter_order",
+                "invalid value",
+            ),
+            (
+                json!({"observer": {"coordinates": "polar"}}),
+                "gains.observer.coordinates",
+                "unknown variant `polar`",
+            ),
+            (
+                json!({"observer": {"L": [[1.0, "a"]]}}),
+                "gains.observer.L[0][1]",
+                "invalid type",
+            ),
+            (
+                json!({"observer": {"estimator": {"kind": "unit_vector", "margin": "big"}}}),
+                "gains.observer.estimator.margin",
+                "invalid type",
+            ),
+            (
+                json!({"observer": {"estimator": {"kind": "unit_vector", "M": [1.0, "x"]}}}),
+                "gains.observer.estimator.M",
+                "must be a number, {\"c0\"",
+            ),
+            (
+                json!({"observer": {"estimator": {"kind": "magic"}}}),
+                "gains.observer.estimator.kind",
+                "unknown variant `magic`",
+            ),
+            (
+                json!({"observer": {"estimator": {"t_c": 1.0}}}),
+                "gains.observer.estimator",
+                "missing field `kind`",
+            ),
+            (
+                json!({"sliding": {"switching": {"law": "unit", "width": 1.0}}}),
+                "gains.sliding.switching.width",
+                "unknown field `width`",
+            ),
+            (
+                json!({"sliding": {"eps_s": true}}),
+                "gains.sliding.eps_s",
+                "invalid type: boolean",
+            ),
+            (
+                json!({"bound": {"time_varying": 1}}),
+                "gains.bound.time_varying",
+                "expected a boolean",
+            ),
+            (
+                json!({"preset": "fast"}),
+                "gains.preset",
+                "unknown variant `fast`",
+            ),
+            (
+                json!({"divergence_limit": "x"}),
+                "gains.divergence_limit",
+                "invalid type",
+            ),
+        ] {
+            match GainOptions::from_value(&bad) {
+                Err(Error::Value { name: n, message }) => {
+                    assert_eq!(n, name, "{bad}");
+                    assert!(message.contains(says), "{bad}: {message}");
                 }
                 other => panic!("{bad}: {other:?}"),
             }
