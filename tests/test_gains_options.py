@@ -47,8 +47,12 @@ def test_nested_options_are_taken_and_reported_with_the_same_names(des: oism.Min
 
 
 @pytest.mark.parametrize("gains, name", [
-    ({"observer": {"tauu": 1.0}}, "gains.observer"),
-    ({"observer": {"estimator": {"kind": "finite_time", "M": 1.0}}}, "gains.observer"),
+    ({"observer": {"tauu": 1.0}}, "gains.observer.tauu"),
+    ({"observer": {"estimator": {"kind": "finite_time", "M": 1.0}}}, "gains.observer.estimator.M"),
+    ({"observer": {"tau": "x"}}, "gains.observer.tau"),
+    ({"observer": {"estimator": {"kind": "super_twisting", "alpha": [1.0, "x"]}}}, "gains.observer.estimator.alpha"),
+    ({"sliding": {"switching": {"law": "bang"}}}, "gains.sliding.switching.law"),
+    ({"bound": {"eta": [1.0]}}, "gains.bound.eta"),
     ({"sliding": {"switching": {"law": "boundary_layer", "width": 0.1}}}, "gains.sliding.switching.width"),
     ({"observer": {"tau": 1e-6}}, "gains.observer.tau"),
     ({"nope": 1}, "gains"),

@@ -513,7 +513,7 @@ def test_controllers(loop_world: dict[str, Any], dt: float, q: float, mu: float,
         (dict(x_tilde0=np.full(4, badval)), "x_tilde0"),
         (dict(gains=_gains_with(gains, "sliding", beta=-1.0)), "gains.sliding.beta"),
         (dict(gains=dict(gains, divergence_limit=-1.0)), "gains.divergence_limit"),
-        (dict(gains=_gains_with(gains, "observer", filter_order=-1)), "gains.observer"),
+        (dict(gains=_gains_with(gains, "observer", filter_order=-1)), "gains.observer.filter_order"),
         (dict(gains=_gains_with(gains, "observer", L=np.full((4, 4), badval))), "gains.observer.L"),
     ]:
         args: dict[str, Any] = dict(dt=dt, q=q, mu=mu, gains=gains)

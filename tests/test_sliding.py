@@ -52,9 +52,9 @@ def test_boundary_layer_is_the_default_and_keeps_sliding(paper) -> None:
 @pytest.mark.parametrize(
     "switching, name, says",
     [
-        ({"law": "bang"}, "gains.sliding", "bang"),
+        ({"law": "bang"}, "gains.sliding.switching.law", "bang"),
         ({"law": "boundary_layer", "width": 0.2}, "gains.sliding.switching.width", "0.5"),
-        ({"law": "unit", "width": 2.0}, "gains.sliding", "width"),
+        ({"law": "unit", "width": 2.0}, "gains.sliding.switching.width", "width"),
     ],
 )
 def test_bad_u1_options_are_named(paper, switching, name, says) -> None:

@@ -488,5 +488,40 @@ mod tests {
                 ..
             })
         ));
+        // Finite plants whose C B overflows: the plants' scale, named, not a rank decision.
+        let mut e = example();
+        for p in e.iter_mut() {
+            p.b *= 1e200;
+            p.c *= 1e200;
+        }
+        match StackedPlant::new(e) {
+            Err(Error::Value { name, message }) => {
+                assert_eq!(name, "plants");
+                assert!(message.starts_with("C B overflows"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_callers_check_sees_a_tilde_before_the_index() {
+        let mut seen = None;
+        let sp = StackedPlant::with_check(example(), |at, c| {
+            seen = Some((at.clone(), c.clone()));
+            Ok(())
+        })
+        .unwrap();
+        let (at, c) = seen.unwrap();
+        assert_eq!(&at, sp.a_tilde());
+        assert_eq!(c, sp.c_dense());
+        let refused = StackedPlant::with_check(example(), |_, _| {
+            Err(Error::Assumption {
+                assumption: "A5",
+                message: "the caller's".into(),
+            })
+        });
+        assert!(
+            matches!(refused, Err(Error::Assumption { message, .. }) if message == "the caller's")
+        );
     }
 }

@@ -383,6 +383,28 @@ pub fn spectral_norm(m: &DMatrix<f64>) -> f64 {
     singular_values(m).iter().copied().fold(0.0, f64::max)
 }
 
+/// The Frobenius norm, computed on the matrix scaled by its largest entry (`a.norm()` overflows
+/// to inf for entries above ~1e154).
+pub fn safe_norm(a: &DMatrix<f64>) -> f64 {
+    let s = a.amax();
+    if s > 0.0 && s.is_finite() {
+        (a / s).norm() * s
+    } else {
+        a.norm()
+    }
+}
+
+/// The Euclidean norm of a slice, scaled by its largest entry (no overflow for finite entries
+/// below ~1.8e308/√len).
+pub fn safe_norm_vec(v: &[f64]) -> f64 {
+    let s = v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    if s > 0.0 && s.is_finite() {
+        sqrt(v.iter().map(|x| (x / s) * (x / s)).sum::<f64>()) * s
+    } else {
+        sqrt(v.iter().map(|x| x * x).sum::<f64>())
+    }
+}
+
 /// Relative tolerance of numerical rank decisions (the same rule as `oism_design::linalg`).
 pub const RANK_TOL: f64 = 1e-9;
 

@@ -7,8 +7,8 @@ use oism_core::{Error, Result};
 // `svd()` / `symmetric_eigenvalues()` / `complex_eigenvalues()` loop forever on a NaN, which a
 // product of large (finite) inputs can produce.
 pub use oism_core::num::{
-    all_finite, complex_eigenvalues, pinv, rank, singular_values, svd, symmetric_eigenvalues,
-    RANK_TOL,
+    all_finite, complex_eigenvalues, pinv, rank, safe_norm, safe_norm_vec, singular_values, svd,
+    symmetric_eigenvalues, RANK_TOL,
 };
 
 /// Orthonormal basis of the column space (columns of the result).
@@ -78,28 +78,6 @@ pub fn complement(basis: &DMatrix<f64>, n: usize) -> DMatrix<f64> {
     }
     let proj = DMatrix::<f64>::identity(n, n) - basis * basis.transpose();
     orth_abs(&proj, 1e-8)
-}
-
-/// The Frobenius norm, computed on the matrix scaled by its largest entry (`a.norm()` overflows
-/// to inf for entries above ~1e154).
-pub fn safe_norm(a: &DMatrix<f64>) -> f64 {
-    let s = a.amax();
-    if s > 0.0 && s.is_finite() {
-        (a / s).norm() * s
-    } else {
-        a.norm()
-    }
-}
-
-/// The Euclidean norm of a slice, scaled by its largest entry (no overflow for finite entries
-/// below ~1.8e308/√len).
-pub fn safe_norm_vec(v: &[f64]) -> f64 {
-    let s = v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-    if s > 0.0 && s.is_finite() {
-        v.iter().map(|x| (x / s).powi(2)).sum::<f64>().sqrt() * s
-    } else {
-        v.iter().map(|x| x * x).sum::<f64>().sqrt()
-    }
 }
 
 /// Symmetric part.

@@ -207,8 +207,24 @@ impl MultiPlant {
                 c: p.c.clone(),
             })
             .collect();
-        let stacked =
-            StackedPlant::with_check(blocks, |a_tilde, c| check_a5(a_tilde, c, pb, nb, m))?;
+        // Ã and C as the check saw them: if the core's rank test of H then fails where the
+        // Krylov test passed (the two tolerances meet near the boundary), the error still
+        // lists the invariant zeros.
+        let mut seen = None;
+        let stacked = StackedPlant::with_check(blocks, |a_tilde, c| {
+            check_a5(a_tilde, c, pb, nb, m)?;
+            seen = Some((a_tilde.clone(), c.clone()));
+            Ok(())
+        })
+        .map_err(|e| match (e, seen) {
+            (
+                Error::Assumption {
+                    assumption: "A5", ..
+                },
+                Some((a_tilde, c)),
+            ) => rank_deficient_h(&a_tilde, &c),
+            (e, _) => e,
+        })?;
         Ok(MultiPlant {
             plants,
             r: linalg::sym(&r),
@@ -322,6 +338,27 @@ fn check_a5(
         });
     }
     Ok(())
+}
+
+/// A5 failing on the rank of `H = [C; CÃ; …; CÃ^n̄]` (the core's test): the unobservable
+/// dimension from that rank, and its invariant zeros.
+fn rank_deficient_h(a_tilde: &DMatrix<f64>, c: &DMatrix<f64>) -> Error {
+    let (nb, p) = (a_tilde.nrows(), c.nrows());
+    let mut h = DMatrix::zeros((nb + 1) * p, nb);
+    let mut blk = c.clone();
+    for k in 0..=nb {
+        h.rows_mut(k * p, p).copy_from(&blk);
+        blk = &blk * a_tilde;
+    }
+    let rank = linalg::rank(&h).min(nb - 1);
+    let zeros = unobservable_eigenvalues(a_tilde, c, nb - rank);
+    Error::Assumption {
+        assumption: "A5",
+        message: format!(
+            "(Ã, C) is not observable (rank {rank} < n̄ = {nb}), so the triple (A, B, C) has invariant zeros: {}",
+            format_zeros(&zeros)
+        ),
+    }
 }
 
 fn check_a1(i: usize, p: &Plant) -> Result<()> {

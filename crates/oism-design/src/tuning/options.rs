@@ -723,7 +723,8 @@ fn tagged_field<T: serde::de::DeserializeOwned>(v: &Value, tag: &str) -> Option<
 impl GainOptions {
     /// From JSON: the nested form, or the flat form of earlier releases (translated; the
     /// second value says where each flat key went — empty for the nested form). An unknown
-    /// key, a wrong type or a bad profile is an error named after its path (`gains.observer`).
+    /// key, a wrong type or a bad profile is an error named by its field's full path
+    /// (`gains.observer.tau`; in a flat object, the flat key it came from).
     pub fn from_value(v: &Value) -> Result<(Self, Vec<Deprecation>)> {
         let o = match v {
             Value::Object(o) => o,

@@ -270,16 +270,9 @@ impl ControllerSpec {
     }
 }
 
-/// The loop's view of the plants.
+/// The loop's view of the plants (the blocks of the system's stacked plant).
 pub fn plant_blocks(sys: &MultiPlant) -> Vec<PlantBlocks> {
-    sys.plants
-        .iter()
-        .map(|p| PlantBlocks {
-            a: p.a.clone(),
-            b: p.b.clone(),
-            c: p.c.clone(),
-        })
-        .collect()
+    sys.stacked().blocks().to_vec()
 }
 
 /// Checks the scalars of a spec and the horizon, and resolves [`InjectionKind::Auto`].
