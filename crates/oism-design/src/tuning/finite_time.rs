@@ -5,7 +5,7 @@
 //! ([`WindowChoice`]).
 use super::report::WindowReport;
 use super::solvers::{norm2, norm2_upper};
-use super::spec::{plant_blocks, ControllerSpec};
+use super::spec::ControllerSpec;
 use crate::model::MultiPlant;
 use nalgebra::DMatrix;
 use oism_core::{Error, Profile, Result};
@@ -115,8 +115,7 @@ pub(super) fn choose_window_with(
     overridden: &mut Vec<String>,
 ) -> Result<WindowChoice> {
     use oism_core::finite_time::{ErrorModel, Window};
-    let plant = oism_core::StackedPlant::new(plant_blocks(sys))?;
-    let model = ErrorModel::new(&plant, l_gain, spec.dt)?;
+    let model = ErrorModel::new(sys.stacked(), l_gain, spec.dt)?;
     let (n, p) = (sys.n(), sys.p());
     let dt = spec.dt;
     let floor = r0 * norm2(&sys.c) * (MODEL_FLOOR * (dt / 1e-4).powi(2)).max(1e-14);
