@@ -3,22 +3,21 @@
 //!
 //! The loop runs entirely in Rust (`oism_design::simulate::simulate_with`, exact ZOH plants)
 //! with the GIL released; a Python γ callable re-attaches for each sample. Memory is
-//! O(recorded samples): the recorded series are moved (not copied) into numpy arrays once, at
-//! the end.
+//! O(recorded samples): the recording (one buffer for every series) is moved, not copied, into
+//! one numpy array at the end, and the trajectory's arrays are views on it.
 #![allow(non_snake_case)]
 use crate::args;
 use crate::control::PyController;
 use crate::convert::vector;
 use crate::errors::{detached, guarded, to_py, IntoPyResult};
 use crate::gamma::{gamma_arg, seed_arg};
-use numpy::ndarray::{Array1, Array2};
 use numpy::{PyArray1, PyArray2, PyUntypedArrayMethods};
 use oism_core::{Error, Result};
-use oism_design::simulate::{simulate_with, Series, SimOptions, Summary, Trajectory};
+use oism_design::simulate::{simulate_with, SimOptions, Summary, Trajectory};
 use oism_design::sweep::{self, GammaDist, SweepSpec, X0Dist};
 use oism_design::CostWeights;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
+use pyo3::types::{PyDict, PySlice, PyTuple};
 
 /// The names of the recorded series, in order.
 const SERIES: [&str; 9] = ["x", "x_hat", "y", "u", "u0", "u1", "s", "u0_true", "gamma"];
@@ -135,17 +134,11 @@ fn summary_dict<'py>(py: Python<'py>, s: &Summary, diverged: bool) -> PyResult<B
     Ok(d)
 }
 
-fn series_to_py<'py>(py: Python<'py>, s: Series, rows: usize) -> Result<Bound<'py, PyArray2<f64>>> {
-    let w = s.width;
-    let arr = Array2::from_shape_vec((rows, w), s.data)
-        .map_err(|e| Error::design(format!("internal error: trajectory shape: {e}")))?;
-    Ok(PyArray2::from_owned_array(py, arr))
-}
-
 impl PyTrajectory {
-    /// Moves a Rust trajectory into numpy arrays (its `diverged` is taken out first by the
-    /// caller, if it is to be raised).
-    pub fn from_rust(py: Python<'_>, tr: Trajectory, dt: f64) -> PyResult<Self> {
+    /// Hands a Rust trajectory's recording to numpy without a copy: its one buffer becomes
+    /// one 1-D array, and `t` and the series are views on it (its `diverged` is taken out
+    /// first by the caller, if it is to be raised).
+    pub fn from_rust(py: Python<'_>, mut tr: Trajectory, dt: f64) -> PyResult<Self> {
         let rows = tr.t.len();
         let divergence = tr.diverged.as_ref().map(|e| e.to_string());
         let summary = summary_dict(py, &tr.summary, divergence.is_some())?.unbind();
@@ -154,25 +147,24 @@ impl PyTrajectory {
             .costs
             .as_ref()
             .map(|c| PyArray1::from_slice(py, c).unbind());
-        let Trajectory {
-            t,
-            x,
-            x_hat,
-            y,
-            u,
-            u0,
-            u1,
-            s,
-            u0_true,
-            gamma,
-            ..
-        } = tr;
+        let t_start = tr.t.start();
+        let layout: Vec<(usize, usize)> = tr
+            .series()
+            .iter()
+            .map(|s| (s.data.start(), s.width))
+            .collect();
+        let base = PyArray1::from_vec(py, tr.into_buffer());
+        let view = |start: usize, len: usize| {
+            base.get_item(PySlice::new(py, start as isize, (start + len) as isize, 1))
+        };
+        let t = view(t_start, rows)?.cast_into::<PyArray1<f64>>()?.unbind();
         let mut series = vec![];
-        for sr in [x, x_hat, y, u, u0, u1, s, u0_true, gamma] {
-            series.push(series_to_py(py, sr, rows).py_err()?.unbind());
+        for (start, w) in layout {
+            let a = view(start, rows * w)?.call_method1("reshape", ((rows, w),))?;
+            series.push(a.cast_into::<PyArray2<f64>>()?.unbind());
         }
         Ok(PyTrajectory {
-            t: PyArray1::from_owned_array(py, Array1::from(t)).unbind(),
+            t,
             series,
             summary,
             costs,

@@ -3,6 +3,7 @@
 //! y is rounded to the scalar before each step and u widened back to f64 for the plant.
 //! With f64 tables the run reproduces `simulate_with`'s (the tests compare them sample by
 //! sample); with f32 it measures what single precision costs (examples/f32_study.rs).
+use super::summary::CostSum;
 use super::{CostWeights, Gamma, PlantSim};
 use oism_core::embedded::{self, Real, StepError, Tables};
 use oism_core::{Controller, Error, Result};
@@ -49,7 +50,7 @@ pub fn simulate_embedded<T: Real>(
     mut on_sample: impl FnMut(usize, &[f64], &embedded::State<'_, T>),
 ) -> Result<EmbeddedRun> {
     let plant = ctrl.plant();
-    let (n, p, m, np) = (plant.n(), plant.p(), plant.m(), plant.n_plants());
+    let (n, p, m) = (plant.n(), plant.p(), plant.m());
     if (tables.n, tables.m, tables.p) != (n, m, p) {
         return Err(Error::shape(
             "tables",
@@ -77,7 +78,11 @@ pub fn simulate_embedded<T: Real>(
     let mut ut = vec![T::ZERO; m];
     let (mut g, mut ug, mut d) = (vec![0.0; m], vec![0.0; m], vec![0.0; n]);
     let (mut err, mut u0) = (vec![0.0; n], vec![0.0; m]);
-    let mut running = vec![0.0; np];
+    // simulate_with's cost (u0 only: the firmware's u is not summed into an effort).
+    let mut cost = match costs {
+        Some(w) => Some(CostSum::new(w, &xo, m, steps, dt)?),
+        None => None,
+    };
     let mut run = EmbeddedRun {
         t_c,
         ..Default::default()
@@ -136,24 +141,11 @@ pub fn simulate_embedded<T: Real>(
         if t >= t_c - 1e-9 * dt {
             run.converged_error = run.converged_error.max(oism_core::num::norm(&err));
         }
-        if let Some(w) = costs {
-            // As simulate_with: trapezoidal ½∫x'Qx, rectangle ½∫u0'Ru0, ½x(T)'Gx(T).
+        if let Some(c) = cost.as_mut() {
             u0.iter_mut()
                 .zip(st.u0())
                 .for_each(|(a, b)| *a = b.to_f64());
-            let wx = if j == 0 || j == steps { 0.5 * dt } else { dt };
-            let ucost = if j < steps {
-                dt * super::quad(&w.r, &u0)
-            } else {
-                0.0
-            };
-            for a in 0..np {
-                let xa = &x[xo[a]..xo[a + 1]];
-                running[a] += wx * super::quad(&w.q[a], xa) + ucost;
-                if j == steps {
-                    running[a] = 0.5 * running[a] + 0.5 * super::quad(&w.g[a], xa);
-                }
-            }
+            c.add(j, x, &u0, None);
         }
         if j == steps {
             break;
@@ -167,8 +159,8 @@ pub fn simulate_embedded<T: Real>(
         sim.advance(&ug, &d);
     }
     run.fallback_time = st.fallback_sample().map(|k| k as f64 * dt);
-    if costs.is_some() && run.diverged.is_none() {
-        run.worst_cost = Some(running.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+    if let (Some(c), None) = (cost, &run.diverged) {
+        run.worst_cost = Some(c.running.iter().copied().fold(f64::NEG_INFINITY, f64::max));
     }
     Ok(run)
 }

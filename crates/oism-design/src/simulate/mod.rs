@@ -16,6 +16,8 @@
 use nalgebra::DMatrix;
 use oism_core::{Controller, Error, Result, State};
 use serde::{Deserialize, Serialize};
+use std::ops::Deref;
+use std::sync::Arc;
 
 mod embedded;
 mod gamma;
@@ -25,7 +27,7 @@ mod summary;
 pub use embedded::{simulate_embedded, EmbeddedRun};
 pub use gamma::{Amplitude, Gamma, GammaFn, Sine, SplitMix64};
 pub use plant::{discretise, Discrete, PlantSim};
-use summary::checks;
+use summary::{checks, CostSum};
 pub use summary::{Check, Promise, Summary, CONVERGED_TOL, COST_TOL, SLIDING_TOL};
 
 /// The LQ weights of docs/method.md §4, for the achieved costs, with the designed costs to
@@ -61,6 +63,10 @@ impl CostWeights {
         }
     }
 }
+
+/// Samples between two Ctrl-C polls of the loop (`interrupt::poll` looks at the clock every
+/// `interrupt::STRIDE` polls: every 256 samples, 9 ms at n̄ = 256).
+const POLL_EVERY: u32 = 16;
 
 /// Options of [`simulate_with`].
 #[derive(Clone, Debug)]
@@ -115,31 +121,68 @@ impl Default for SimOptions {
     }
 }
 
+/// A run of numbers in a trajectory's recording: every series of a [`Trajectory`] is a block
+/// of one buffer (one allocation for the whole recording, which the allocator then keeps for
+/// the next run instead of faulting in fresh pages; bindings hand the buffer to one owner and
+/// view the series on it). Reads as a `[f64]`.
+#[derive(Clone, Default)]
+pub struct Block {
+    buf: Arc<Vec<f64>>,
+    start: usize,
+    len: usize,
+}
+
+impl Block {
+    /// Where the block starts in the recording's buffer ([`Trajectory::into_buffer`]).
+    pub fn start(&self) -> usize {
+        self.start
+    }
+}
+
+impl Deref for Block {
+    type Target = [f64];
+    #[inline]
+    fn deref(&self) -> &[f64] {
+        &self.buf[self.start..self.start + self.len]
+    }
+}
+
+impl<'a> IntoIterator for &'a Block {
+    type Item = &'a f64;
+    type IntoIter = std::slice::Iter<'a, f64>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.iter()
+    }
+}
+
+impl PartialEq for Block {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
+impl std::fmt::Debug for Block {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
+}
+
+impl Serialize for Block {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_seq(self.iter())
+    }
+}
+
 /// Rows of `width` numbers (row-major), one row per recorded sample.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Series {
     /// Numbers per row.
     pub width: usize,
     /// Row-major data.
-    pub data: Vec<f64>,
+    pub data: Block,
 }
 
 impl Series {
-    fn with_rows(width: usize, rows: usize) -> Self {
-        Series {
-            width,
-            data: Vec::with_capacity(width * rows),
-        }
-    }
-    #[inline]
-    fn push(&mut self, row: &[f64]) {
-        // Most series are one number wide (m = 1): a push, not a call to memcpy.
-        if let [v] = row {
-            self.data.push(*v);
-        } else {
-            self.data.extend_from_slice(row);
-        }
-    }
     /// Rows.
     pub fn rows(&self) -> usize {
         self.data.len().checked_div(self.width).unwrap_or(0)
@@ -154,11 +197,11 @@ impl Series {
     }
 }
 
-/// A recorded run. Rows are recorded samples.
+/// A recorded run. Rows are recorded samples; every series (and `t`) is a block of one buffer.
 #[derive(Clone, Debug, Default)]
 pub struct Trajectory {
     /// Times.
-    pub t: Vec<f64>,
+    pub t: Block,
     /// True state (n̄).
     pub x: Series,
     /// Estimate x̂ (n̄; equal to x in a full-state run).
@@ -183,17 +226,134 @@ pub struct Trajectory {
     pub diverged: Option<Error>,
 }
 
-fn quad(q: &DMatrix<f64>, x: &[f64]) -> f64 {
-    let n = x.len();
-    let mut acc = 0.0;
-    for j in 0..n {
-        let mut col = 0.0;
-        for i in 0..n {
-            col += q[(i, j)] * x[i];
-        }
-        acc += col * x[j];
+impl Trajectory {
+    /// The series in recording order: x, x̂, y, u, u0, u1, s, u0(x), γ.
+    pub fn series(&self) -> [&Series; 9] {
+        [
+            &self.x,
+            &self.x_hat,
+            &self.y,
+            &self.u,
+            &self.u0,
+            &self.u1,
+            &self.s,
+            &self.u0_true,
+            &self.gamma,
+        ]
     }
-    acc
+
+    /// Takes the recording's one buffer out (moved when no clone of this trajectory shares
+    /// it, copied otherwise): `t` and each series lie at their [`Block::start`] (`t`: one
+    /// number a row, a series: `width` a row). The blocks keep their starts and lengths
+    /// but read as empty afterwards; the summary and `diverged` stay.
+    pub fn into_buffer(&mut self) -> Vec<f64> {
+        let buf = std::mem::take(&mut self.t.buf);
+        self.t.len = 0;
+        for sr in [
+            &mut self.x,
+            &mut self.x_hat,
+            &mut self.y,
+            &mut self.u,
+            &mut self.u0,
+            &mut self.u1,
+            &mut self.s,
+            &mut self.u0_true,
+            &mut self.gamma,
+        ] {
+            sr.data.buf = Arc::default();
+            sr.data.len = 0;
+        }
+        Arc::try_unwrap(buf).unwrap_or_else(|b| (*b).clone())
+    }
+}
+
+/// The recording while the loop runs: each series a block of `cap` rows of one buffer,
+/// allocated up front (no reallocation) and filled row by row.
+struct Recorder {
+    buf: Vec<f64>,
+    /// Numbers per row of t, x, x̂, y, u, u0, u1, s, u0(x), γ.
+    widths: [usize; 10],
+    /// Where each block starts (block k: `cap × Σ_{i<k} widths[i]`).
+    starts: [usize; 10],
+    cap: usize,
+    rows: usize,
+}
+
+impl Recorder {
+    fn new(widths: [usize; 10], cap: usize) -> Self {
+        let mut starts = [0; 10];
+        let mut at = 0;
+        for (s, w) in starts.iter_mut().zip(&widths) {
+            *s = at;
+            at += cap * w;
+        }
+        Recorder {
+            // Zeroed (calloc): fresh pages from the kernel are not touched here, reused ones
+            // are cleared once (the crate forbids `unsafe`, so no uninitialised buffer).
+            buf: vec![0.0; at],
+            widths,
+            starts,
+            cap,
+            rows: 0,
+        }
+    }
+
+    /// Writes one row of every block (`cap` counts the samples the loop records, so the
+    /// rows reserved are never exceeded).
+    #[inline]
+    fn record(&mut self, fields: [&[f64]; 10]) {
+        debug_assert!(self.rows < self.cap);
+        for ((f, w), s) in fields.iter().zip(&self.widths).zip(&self.starts) {
+            let at = s + self.rows * w;
+            // Element by element: the rows are a few numbers, a call to memcpy costs more.
+            for (d, v) in self.buf[at..at + w].iter_mut().zip(f.iter()) {
+                *d = *v;
+            }
+        }
+        self.rows += 1;
+    }
+
+    /// The series of `tr`: the blocks moved down to `rows` rows each when fewer were
+    /// recorded than reserved (a diverged run), one buffer shared by all.
+    fn finish(mut self, tr: &mut Trajectory) {
+        let rows = self.rows;
+        let mut at = 0;
+        let mut starts = [0; 10];
+        for k in 0..10 {
+            let len = rows * self.widths[k];
+            if rows < self.cap {
+                self.buf
+                    .copy_within(self.starts[k]..self.starts[k] + len, at);
+            }
+            starts[k] = at;
+            at += len;
+        }
+        if rows < self.cap {
+            self.buf.truncate(at);
+            self.buf.shrink_to_fit();
+        }
+        let buf = Arc::new(self.buf);
+        let widths = self.widths;
+        let block = |k: usize| Block {
+            buf: buf.clone(),
+            start: starts[k],
+            len: rows * widths[k],
+        };
+        let series = |k: usize| Series {
+            width: widths[k],
+            data: block(k),
+        };
+        tr.t = block(0);
+        tr.x = series(1);
+        tr.x_hat = series(2);
+        tr.y = series(3);
+        tr.u = series(4);
+        tr.u0 = series(5);
+        tr.u1 = series(6);
+        tr.s = series(7);
+        tr.u0_true = series(8);
+        tr.gamma = series(9);
+    }
 }
 
 /// [`simulate_with`] with `horizon`, `full_state` and `record_every`, other options default.
@@ -251,30 +411,17 @@ pub fn simulate_with(
         ));
     }
     let xo = plant.x_offsets().to_vec();
-    let yo = plant.y_offsets().to_vec();
-    if let Some(w) = &opts.costs {
-        if w.q.len() != np || w.g.len() != np {
-            return Err(Error::shape(
-                "costs.q/g",
-                format!("{np} matrices"),
-                format!("{}/{}", w.q.len(), w.g.len()),
-            ));
-        }
-        for a in 0..np {
-            let na = xo[a + 1] - xo[a];
-            crate::linalg::check_shape(&format!("costs.q[{a}]"), &w.q[a], na, na)?;
-            crate::linalg::check_shape(&format!("costs.g[{a}]"), &w.g[a], na, na)?;
-        }
-        crate::linalg::check_shape("costs.r", &w.r, m, m)?;
-    }
     let steps = (horizon / dt).round() as usize;
+    let mut costs = match &opts.costs {
+        Some(w) => Some(CostSum::new(w, &xo, m, steps, dt)?),
+        None => None,
+    };
     let mut sim = match &opts.true_plant {
         Some(tp) => PlantSim::with_plant(ctrl, tp, x0_true)?,
         None => PlantSim::new(ctrl, x0_true)?,
     };
     let d_varies = ctrl.config().d.rows() > 1;
     let settle_time = opts.settle_time.unwrap_or(0.5 * horizon);
-    let _ = &yo;
 
     let mut y = vec![0.0; p];
     let mut rng = SplitMix64::new(opts.noise_seed);
@@ -324,43 +471,45 @@ pub fn simulate_with(
     let mut u0x = vec![0.0; m];
     let mut ug = vec![0.0; m];
 
-    // Recorded rows, reserved up front (no reallocation while the loop runs).
-    let rows = steps / opts.record_every + 2;
-    let mut tr = Trajectory {
-        t: Vec::with_capacity(rows),
-        x: Series::with_rows(n, rows),
-        x_hat: Series::with_rows(n, rows),
-        y: Series::with_rows(p, rows),
-        u: Series::with_rows(m, rows),
-        u0: Series::with_rows(m, rows),
-        u1: Series::with_rows(m, rows),
-        s: Series::with_rows(m, rows),
-        u0_true: Series::with_rows(m, rows),
-        gamma: Series::with_rows(m, rows),
-        ..Default::default()
-    };
+    // The recorded rows, counted (j = 0, every record_every-th, and the last) and reserved up
+    // front in one buffer: no reallocation while the loop runs.
+    let rows = steps / opts.record_every + 1 + usize::from(steps % opts.record_every != 0);
+    let mut rec = Recorder::new([1, n, n, p, m, m, m, m, m, m], rows);
+    let mut tr = Trajectory::default();
     let mut sm = Summary {
         settle_time,
         settled_error_per_plant: vec![0.0; np],
         ..Default::default()
     };
-    let mut running = vec![0.0; np];
-    // ∫ u0'R u0 and ∫ u'R u (the effort), Σ |Δu1| (the chattering).
-    let (mut effort_u0, mut effort_u, mut u1_tv) = (0.0, 0.0, 0.0);
+    // Σ |Δu1| (the chattering).
+    let mut u1_tv = 0.0;
     let mut u1_prev = vec![0.0; m];
     let limit = ctrl.config().divergence_limit;
     let mut err = vec![0.0; n];
 
     let mut next_record = 0usize;
+    let mut poll_in = 0u32;
     for j in 0..=steps {
-        crate::interrupt::poll()?;
-        let t = j as f64 * dt;
-        if j == 0 {
-            y.copy_from_slice(&y0);
-        } else {
-            sim.output(&mut y);
-            add_noise(&mut y);
+        // The Ctrl-C poll every POLL_EVERY samples (a thread-local access each).
+        if poll_in == 0 {
+            crate::interrupt::poll()?;
+            poll_in = POLL_EVERY;
         }
+        poll_in -= 1;
+        let t = j as f64 * dt;
+        // Without noise the controller reads the plant simulator's y in place.
+        let yv: &[f64] = match (noisy, sim.output_ref()) {
+            (false, Some(yr)) => yr,
+            _ => {
+                if j == 0 {
+                    y.copy_from_slice(&y0);
+                } else {
+                    sim.output(&mut y);
+                    add_noise(&mut y);
+                }
+                &y
+            }
+        };
         let x = sim.x();
         let xn_norm = oism_core::num::norm(x);
         if !(xn_norm.is_finite() && xn_norm <= limit) {
@@ -375,9 +524,9 @@ pub fn simulate_with(
             break;
         }
         let res = if opts.full_state {
-            ctrl.step_full_state(&mut st, j, &y, x, &mut u)
+            ctrl.step_full_state(&mut st, j, yv, x, &mut u)
         } else {
-            ctrl.step(&mut st, j, &y, &mut u)
+            ctrl.step(&mut st, j, yv, &mut u)
         };
         if let Err(e) = res {
             if matches!(e, Error::Divergence { .. }) {
@@ -398,12 +547,13 @@ pub fn simulate_with(
             ctrl.lq_control(t, x, &mut row, &mut u0x);
         }
         // Summary over every sample.
+        let x_hat = st.x_hat();
         sm.steps = j;
         sm.max_abs_s = sm.max_abs_s.max(oism_core::num::norm(st.s()));
         sm.max_beta_dt = sm.max_beta_dt.max(st.beta() * dt);
         sm.max_state = sm.max_state.max(xn_norm);
-        for i in 0..n {
-            err[i] = x[i] - st.x_hat()[i];
+        for ((e, a), b) in err.iter_mut().zip(x).zip(x_hat) {
+            *e = a - b;
         }
         let en = oism_core::num::norm(&err);
         if j == 0 {
@@ -439,51 +589,35 @@ pub fn simulate_with(
                 .sum::<f64>()
                 .sqrt();
             sm.settled_u0_gap = sm.settled_u0_gap.max(gap);
-            for a in 0..np {
-                sm.settled_error_per_plant[a] =
-                    sm.settled_error_per_plant[a].max(oism_core::num::norm(&err[xo[a]..xo[a + 1]]));
+            for (e, w) in sm.settled_error_per_plant.iter_mut().zip(xo.windows(2)) {
+                *e = e.max(oism_core::num::norm(&err[w[0]..w[1]]));
             }
         }
-        if let Some(w) = &opts.costs {
-            let wx = if j == 0 || j == steps { 0.5 * dt } else { dt };
-            let ucost = if j < steps {
-                dt * quad(&w.r, st.u0())
-            } else {
-                0.0
-            };
-            effort_u0 += ucost;
-            if j < steps {
-                effort_u += dt * quad(&w.r, &u);
-            }
-            for a in 0..np {
-                let xa = &x[xo[a]..xo[a + 1]];
-                running[a] += wx * quad(&w.q[a], xa) + ucost;
-                if j == steps {
-                    running[a] = 0.5 * running[a] + 0.5 * quad(&w.g[a], xa);
-                }
-            }
+        if let Some(c) = costs.as_mut() {
+            c.add(j, x, st.u0(), Some(&u));
+        }
+        // Σ |Δu1| and the previous u1 in one pass (m numbers: no call to memcpy).
+        let mut dv = 0.0;
+        for (a, b) in st.u1().iter().zip(u1_prev.iter_mut()) {
+            dv += (a - *b) * (a - *b);
+            *b = *a;
         }
         if j > 0 {
-            u1_tv += st
-                .u1()
-                .iter()
-                .zip(&u1_prev)
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
+            u1_tv += dv.sqrt();
         }
-        u1_prev.copy_from_slice(st.u1());
         if record {
-            tr.t.push(t);
-            tr.x.push(x);
-            tr.x_hat.push(st.x_hat());
-            tr.y.push(&y);
-            tr.u.push(&u);
-            tr.u0.push(st.u0());
-            tr.u1.push(st.u1());
-            tr.s.push(st.s());
-            tr.u0_true.push(&u0x);
-            tr.gamma.push(&g);
+            rec.record([
+                std::slice::from_ref(&t),
+                x,
+                x_hat,
+                yv,
+                &u,
+                st.u0(),
+                st.u1(),
+                st.s(),
+                &u0x,
+                &g,
+            ]);
         }
         if j == steps {
             break;
@@ -497,6 +631,7 @@ pub fn simulate_with(
         }
         sim.advance(&ug, &d);
     }
+    rec.finish(&mut tr);
     // Settling time from the recorded samples.
     let tol = opts.settle_tol.unwrap_or(0.05 * sm.max_state);
     sm.settle_tol = tol;
@@ -516,7 +651,13 @@ pub fn simulate_with(
         }
     }
     sm.settling_time = settled_from;
-    if let (Some(w), None) = (&opts.costs, &tr.diverged) {
+    if let (Some(w), Some(c), None) = (&opts.costs, costs, &tr.diverged) {
+        let CostSum {
+            running,
+            effort_u0,
+            effort_u,
+            ..
+        } = c;
         let worst = running.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         sm.worst_cost = Some(worst);
         // A relative error needs a designed cost > 0 (x0 = 0 and d = 0 design costs of 0):

@@ -178,6 +178,12 @@ impl PlantSim {
         }
     }
 
+    /// `y = C x` in place when the fused path keeps it (no copy), else None ([`Self::output`]).
+    #[inline]
+    pub fn output_ref(&self) -> Option<&[f64]> {
+        (!self.fused.is_empty()).then_some(&self.y[..])
+    }
+
     fn output_blocks(&self, y: &mut [f64]) {
         for (a, c) in self.c.iter().enumerate() {
             let (o, na) = (self.xo[a], self.xo[a + 1] - self.xo[a]);

@@ -2,8 +2,9 @@
 //! sample), the [`Promise`] (the bound q of A2, μ of A3, the design's x(0); docs/method.md §1.1)
 //! and the [`Check`]s with their tolerances (estimate converged by t_c, §3; sliding kept, |s| of
 //! order β·dt, §2 and §5.2; achieved cost within [`COST_TOL`] of the min-max value, §4).
-use super::SimOptions;
-use oism_core::Controller;
+use super::{CostWeights, SimOptions};
+use nalgebra::DMatrix;
+use oism_core::{Controller, Error, Result};
 use serde::Serialize;
 
 /// What a controller promises and under which assumptions (for [`Summary::checks`]).
@@ -284,4 +285,94 @@ pub(super) fn checks(
         "T of the run against the design's horizon (the schedule is held beyond it)".into(),
     ));
     out
+}
+
+/// `x'Q x` for a square Q (column-major, as nalgebra stores it) of x's size: Σ_j (Σ_i q_ij x_i) x_j,
+/// each column's sum in row order.
+#[inline]
+fn quad(q: &DMatrix<f64>, x: &[f64]) -> f64 {
+    let n = x.len();
+    let mut acc = 0.0;
+    if n == 0 {
+        return acc;
+    }
+    for (col, xj) in q.as_slice().chunks_exact(n).zip(x) {
+        let mut c = 0.0;
+        for (qij, xi) in col.iter().zip(x) {
+            c += qij * xi;
+        }
+        acc += c * xj;
+    }
+    acc
+}
+
+/// The achieved costs of docs/method.md §4 summed over the samples of a run (the one formula
+/// of `simulate_with` and `simulate_embedded`): per plant, trapezoid on ½∫x_a'Q_a x_a, the held
+/// u0 exact on ½∫u0'R u0 (every sample but the last), ½ x_a(T)'G_a x_a(T) at the last; and
+/// ∫u0'R u0, ∫u'R u (the effort) when the applied u is given.
+pub(super) struct CostSum<'a> {
+    w: &'a CostWeights,
+    xo: &'a [usize],
+    steps: usize,
+    dt: f64,
+    /// Σ per plant; the achieved h_a after the last sample.
+    pub running: Vec<f64>,
+    /// ∫ u0'R u0.
+    pub effort_u0: f64,
+    /// ∫ u'R u.
+    pub effort_u: f64,
+}
+
+impl<'a> CostSum<'a> {
+    /// Checks the weights' shapes against the plants (`xo`: the state offsets) and m.
+    pub fn new(
+        w: &'a CostWeights,
+        xo: &'a [usize],
+        m: usize,
+        steps: usize,
+        dt: f64,
+    ) -> Result<Self> {
+        let np = xo.len() - 1;
+        if w.q.len() != np || w.g.len() != np {
+            return Err(Error::shape(
+                "costs.q/g",
+                format!("{np} matrices"),
+                format!("{}/{}", w.q.len(), w.g.len()),
+            ));
+        }
+        for a in 0..np {
+            let na = xo[a + 1] - xo[a];
+            crate::linalg::check_shape(&format!("costs.q[{a}]"), &w.q[a], na, na)?;
+            crate::linalg::check_shape(&format!("costs.g[{a}]"), &w.g[a], na, na)?;
+        }
+        crate::linalg::check_shape("costs.r", &w.r, m, m)?;
+        Ok(CostSum {
+            w,
+            xo,
+            steps,
+            dt,
+            running: vec![0.0; np],
+            effort_u0: 0.0,
+            effort_u: 0.0,
+        })
+    }
+
+    /// Sample j at the true x, with the controller's u0 and (for the effort) the applied u.
+    #[inline]
+    pub fn add(&mut self, j: usize, x: &[f64], u0: &[f64], u: Option<&[f64]>) {
+        let (dt, steps, w) = (self.dt, self.steps, self.w);
+        let wx = if j == 0 || j == steps { 0.5 * dt } else { dt };
+        let ucost = if j < steps { dt * quad(&w.r, u0) } else { 0.0 };
+        self.effort_u0 += ucost;
+        if let (Some(u), true) = (u, j < steps) {
+            self.effort_u += dt * quad(&w.r, u);
+        }
+        for (a, r) in self.running.iter_mut().enumerate() {
+            let xa = &x[self.xo[a]..self.xo[a + 1]];
+            *r += wx * quad(&w.q[a], xa) + ucost;
+            if j == steps {
+                *r = 0.5 * *r + 0.5 * quad(&w.g[a], xa);
+            }
+        }
+    }
 }
