@@ -275,6 +275,8 @@ struct Recorder {
     widths: [usize; 10],
     /// Where each block starts (block k: `cap × Σ_{i<k} widths[i]`).
     starts: [usize; 10],
+    /// Where each block's next row goes.
+    next: [usize; 10],
     cap: usize,
     rows: usize,
 }
@@ -293,22 +295,24 @@ impl Recorder {
             buf: vec![0.0; at],
             widths,
             starts,
+            next: starts,
             cap,
             rows: 0,
         }
     }
 
     /// Writes one row of every block (`cap` counts the samples the loop records, so the
-    /// rows reserved are never exceeded).
+    /// rows reserved are never exceeded; the fields have the blocks' widths).
     #[inline]
     fn record(&mut self, fields: [&[f64]; 10]) {
         debug_assert!(self.rows < self.cap);
-        for ((f, w), s) in fields.iter().zip(&self.widths).zip(&self.starts) {
-            let at = s + self.rows * w;
-            // Element by element: the rows are a few numbers, a call to memcpy costs more.
-            for (d, v) in self.buf[at..at + w].iter_mut().zip(f.iter()) {
-                *d = *v;
+        for (f, at) in fields.iter().zip(self.next.iter_mut()) {
+            // Most rows are one number (m = 1): a store, not a call to memcpy.
+            match f {
+                [v] => self.buf[*at] = *v,
+                _ => self.buf[*at..*at + f.len()].copy_from_slice(f),
             }
+            *at += f.len();
         }
         self.rows += 1;
     }

@@ -1,0 +1,129 @@
+//! The recording of `simulate_with`: one buffer for every series (field blocks, in order t, x,
+//! x̂, y, u, u0, u1, s, u0(x), γ), rows counted up front, packed when a run stops early; and the
+//! cost sum `simulate_embedded` shares with it (its weights checked the same way).
+use oism_core::Error;
+use oism_design::simulate::{simulate_embedded, simulate_with, Gamma, SimOptions, Trajectory};
+use oism_design::tuning::{Bound, ControllerSpec};
+use oism_design::{minmax_lq, testing, CostWeights, MinMaxOptions};
+
+fn paper(dt: f64) -> (oism_core::Controller, oism_design::MinMaxDesign) {
+    let sys = testing::paper_example();
+    let x0 = testing::paper_x0();
+    let des = minmax_lq(&sys, &x0, 1.0, &MinMaxOptions::default()).unwrap();
+    let ctrl = ControllerSpec::new(Bound::Constant(1.0), 1.5, dt)
+        .from_design(&des)
+        .unwrap()
+        .0;
+    (ctrl, des)
+}
+
+/// The blocks lie one after the other in one buffer, each `rows × width`.
+fn check_layout(tr: &mut Trajectory) {
+    let rows = tr.t.len();
+    let mut at = 0;
+    assert_eq!(tr.t.start(), 0);
+    at += rows;
+    let mut copies = vec![tr.t.to_vec()];
+    for s in tr.series() {
+        assert_eq!(s.data.start(), at);
+        assert_eq!(s.rows(), rows);
+        at += rows * s.width;
+        copies.push(s.data.to_vec());
+    }
+    let buf = tr.into_buffer();
+    assert_eq!(buf.len(), at);
+    assert_eq!(buf, copies.concat());
+    assert!(tr.t.is_empty() && tr.x.data.is_empty());
+}
+
+#[test]
+fn every_series_is_a_block_of_one_buffer() {
+    let (ctrl, _) = paper(1e-3);
+    for every in [1, 3, 7, 1000, 1 << 30] {
+        let mut tr = simulate_with(
+            &ctrl,
+            testing::paper_x0().as_slice(),
+            &Gamma::sine(1.0, 1.0, 0.0),
+            &SimOptions {
+                horizon: Some(1.0),
+                record_every: every,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        // j = 0, every `every`-th sample and the last (1000 samples after j = 0).
+        let steps = 1000;
+        let rows = steps / every + 1 + usize::from(steps % every != 0);
+        assert_eq!(tr.t.len(), rows, "record_every = {every}");
+        assert_eq!(*tr.t.last().unwrap(), 1.0);
+        assert_eq!(tr.t[0], 0.0);
+        if every == 1 {
+            assert!(tr.t.iter().enumerate().all(|(j, t)| *t == j as f64 * 1e-3));
+        }
+        // A clone shares the buffer; taking it out of the clone copies, the original keeps it.
+        let mut clone = tr.clone();
+        check_layout(&mut clone);
+        assert_eq!(tr.t.len(), rows);
+        check_layout(&mut tr);
+    }
+}
+
+#[test]
+fn a_diverged_run_is_packed_to_its_rows() {
+    let sys = testing::paper_example();
+    let mut zero = testing::lqr_schedule(&sys).unwrap();
+    zero.values.iter_mut().for_each(|v| *v = 0.0);
+    let mut spec = ControllerSpec::new(Bound::Constant(1.0), 1.5, 1e-3);
+    spec.divergence_limit = Some(1e3);
+    let (ctrl, _) = spec
+        .build(&sys, zero, testing::d_table(&sys, 50.0, 10).unwrap(), 50.0)
+        .unwrap();
+    let mut tr = simulate_with(
+        &ctrl,
+        testing::paper_x0().as_slice(),
+        &Gamma::Zero,
+        &SimOptions {
+            horizon: Some(50.0),
+            record_every: 10,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(matches!(tr.diverged, Some(Error::Divergence { .. })));
+    let rows = tr.t.len();
+    assert!(rows > 1 && rows < 5001, "{rows}");
+    // The rows recorded are the samples 0, 10, 20, … up to the divergence, all finite.
+    assert!(tr
+        .t
+        .iter()
+        .enumerate()
+        .all(|(i, t)| *t == (10 * i) as f64 * 1e-3));
+    assert!(tr
+        .series()
+        .iter()
+        .all(|s| s.data.iter().all(|v| v.is_finite())));
+    check_layout(&mut tr);
+}
+
+#[test]
+fn the_embedded_loop_checks_its_cost_weights() {
+    let (ctrl, des) = paper(1e-3);
+    let tables = ctrl.embedded::<f64>().unwrap();
+    let mut w = CostWeights::from_system(&des.system, Some(&des));
+    w.q[1] = nalgebra::DMatrix::identity(2, 2);
+    let r = simulate_embedded(
+        &ctrl,
+        &tables.tables(),
+        testing::paper_x0().as_slice(),
+        &Gamma::Zero,
+        0.1,
+        Some(&w),
+        false,
+        |_, _, _| {},
+    );
+    assert!(
+        matches!(&r, Err(Error::Shape { name, .. }) if name == "costs.q[1]"),
+        "{:?}",
+        r.err()
+    );
+}
