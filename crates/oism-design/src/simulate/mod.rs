@@ -244,11 +244,11 @@ impl Trajectory {
 
     /// Takes the recording's one buffer out (moved when no clone of this trajectory shares
     /// it, copied otherwise): `t` and each series lie at their [`Block::start`] (`t`: one
-    /// number a row, a series: `width` a row). The blocks keep their starts and lengths
-    /// but read as empty afterwards; the summary and `diverged` stay.
+    /// number a row, a series: `width` a row; read the starts first). The blocks read as
+    /// empty afterwards; the summary and `diverged` stay.
     pub fn into_buffer(&mut self) -> Vec<f64> {
         let buf = std::mem::take(&mut self.t.buf);
-        self.t.len = 0;
+        (self.t.start, self.t.len) = (0, 0);
         for sr in [
             &mut self.x,
             &mut self.x_hat,
@@ -260,8 +260,7 @@ impl Trajectory {
             &mut self.u0_true,
             &mut self.gamma,
         ] {
-            sr.data.buf = Arc::default();
-            sr.data.len = 0;
+            sr.data = Block::default();
         }
         Arc::try_unwrap(buf).unwrap_or_else(|b| (*b).clone())
     }
