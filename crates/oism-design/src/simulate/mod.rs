@@ -476,7 +476,8 @@ pub fn simulate_with(
 
     // The recorded rows, counted (j = 0, every record_every-th, and the last) and reserved up
     // front in one buffer: no reallocation while the loop runs.
-    let rows = steps / opts.record_every + 1 + usize::from(steps % opts.record_every != 0);
+    let rows =
+        steps / opts.record_every + 1 + usize::from(!steps.is_multiple_of(opts.record_every));
     let mut rec = Recorder::new([1, n, n, p, m, m, m, m, m, m], rows);
     let mut tr = Trajectory::default();
     let mut sm = Summary {

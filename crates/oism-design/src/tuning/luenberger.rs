@@ -247,10 +247,12 @@ fn envelope(
         // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
         // parallel with the next power E_{j+1} (they do not depend on it).
         use rayon::prelude::*;
-        let mut starts: Vec<(
+        // Per M: the Ritz vectors of the last two grid points (the warm start's extrapolation).
+        type Starts = (
             Option<nalgebra::DVector<f64>>,
             Option<nalgebra::DVector<f64>>,
-        )> = vec![(None, None); mats.len()];
+        );
+        let mut starts: Vec<Starts> = vec![(None, None); mats.len()];
         for j in 0..=ng {
             if crate::interrupt::poll().is_err() {
                 break; // the caller's next poll reports the interrupt
