@@ -158,6 +158,11 @@ pub enum RiccatiMethod {
     Structured,
 }
 
+/// Weights below this are zero to the master solver's tolerance (its interior point returns
+/// ~1e-13 for the inactive plants): the structured sweep solves with them set to zero. Any λ on
+/// the simplex gives a valid bracket, so this moves no bound's validity, only λ by ≤ N·1e-11.
+pub const WEIGHT_FLOOR: f64 = 1e-11;
+
 /// The smallest n̄ for which [`RiccatiMethod::Auto`] uses the structured sweep (measured
 /// crossover, BENCHMARKS.md).
 pub const STRUCTURED_MIN_N: usize = 24;
@@ -169,6 +174,10 @@ pub const STRUCTURED_MIN_N: usize = 24;
 trait LqSolver: Send + Sync {
     /// The sampled known input the solves use.
     fn input(&self) -> &GridInput;
+    /// The weights it solves at for the search's `lambda` (the iterate records these).
+    fn weights(&self, lambda: &[f64]) -> Vec<f64> {
+        lambda.to_vec()
+    }
     /// The same solver with its known input times `s`.
     fn scaled(self: Box<Self>, s: f64) -> Box<dyn LqSolver>;
     /// The closed-loop motion at λ from `x0` (the input as sampled, scaled or not).
@@ -270,6 +279,21 @@ impl LqSolver for StructuredSweep {
     fn input(&self) -> &GridInput {
         &self.d
     }
+    /// Weights below [`WEIGHT_FLOOR`] set to zero (and the rest renormalised): the master's
+    /// interior point leaves the inactive plants at its tolerance (~1e-13), not at zero, and
+    /// the sweep leaves plants of zero weight out (its cost is quadratic in the support).
+    fn weights(&self, lambda: &[f64]) -> Vec<f64> {
+        let mut l = lambda.to_vec();
+        if l.iter().any(|v| *v != 0.0 && *v < WEIGHT_FLOOR) {
+            l.iter_mut()
+                .filter(|v| **v < WEIGHT_FLOOR)
+                .for_each(|v| *v = 0.0);
+            if project_simplex(&mut l).is_none() {
+                return lambda.to_vec();
+            }
+        }
+        l
+    }
     fn scaled(self: Box<Self>, s: f64) -> Box<dyn LqSolver> {
         let StructuredSweep { st, panels, d } = *self;
         Box::new(StructuredSweep {
@@ -339,6 +363,7 @@ fn solve(
     horizon: f64,
     unscale: f64,
 ) -> Result<Column> {
+    let lambda = &oracle.weights(lambda)[..];
     let motion: Result<Motion> = oracle.motion(sys, lambda, x0, horizon);
     let motion = match motion {
         Ok(m) => Some(m),

@@ -865,7 +865,82 @@ impl Structure {
 
     /// The backward sweep over the panels `t` (boundaries, increasing) at weights λ, with the
     /// known input `d` at the panel boundaries. `defect`: also compute the residual.
+    ///
+    /// Plants of zero weight are left out: with `Q` and `G` zero on their rows and columns, and
+    /// `A` block diagonal, Π and π are exactly zero there (the subspace of matrices supported on
+    /// the weighted blocks is invariant under the Riccati flow), so the sweep of the weighted
+    /// plants alone gives the same gains, with zero columns for the others — and its cost goes
+    /// with the square of the support, not of N.
     pub fn solve(&self, lam: &[f64], t: &[f64], d: &GridInput, defect: bool) -> Result<Sweep> {
+        let keep: Vec<usize> = (0..self.np).filter(|&a| lam[a] != 0.0).collect();
+        if !keep.is_empty() && keep.len() < self.np {
+            let sub = self.restrict(&keep);
+            let lam_s: Vec<f64> = keep.iter().map(|&a| lam[a]).collect();
+            let rows = |v: &DVector<f64>| {
+                DVector::from_iterator(
+                    sub.n,
+                    keep.iter().flat_map(|&a| {
+                        v.as_slice()[self.xoff[a]..self.xoff[a] + self.sizes[a]]
+                            .iter()
+                            .cloned()
+                    }),
+                )
+            };
+            let d_s = match d {
+                GridInput::Zero => GridInput::Zero,
+                GridInput::Constant(v) => GridInput::Constant(rows(v)),
+                GridInput::Nodes(v) => GridInput::Nodes(v.iter().map(rows).collect()),
+            };
+            let sw = sub.solve_all(&lam_s, t, &d_s, defect)?;
+            return Ok(sw.expand(self, &sub, &keep));
+        }
+        self.solve_all(lam, t, d, defect)
+    }
+
+    /// The structure of the plants `keep` (increasing) alone.
+    fn restrict(&self, keep: &[usize]) -> Structure {
+        let np = keep.len();
+        let sizes: Vec<usize> = keep.iter().map(|&a| self.sizes[a]).collect();
+        let mut xoff = Vec::with_capacity(np);
+        let mut n = 0;
+        for s in &sizes {
+            xoff.push(n);
+            n += s;
+        }
+        let mut boff = vec![usize::MAX; np * np];
+        let mut len = 0;
+        for a in 0..np {
+            for b in a..np {
+                boff[a * np + b] = len;
+                len += sizes[a] * sizes[b];
+            }
+        }
+        let mut bt = Vec::with_capacity(self.m * n);
+        for l in 0..self.m {
+            for &a in keep {
+                let r = l * self.n + self.xoff[a];
+                bt.extend_from_slice(&self.bt[r..r + self.sizes[a]]);
+            }
+        }
+        let pick = |v: &[Vec<f64>]| keep.iter().map(|&a| v[a].clone()).collect();
+        Structure {
+            np,
+            sizes,
+            xoff,
+            boff,
+            len,
+            n,
+            m: self.m,
+            a: pick(&self.a),
+            bt,
+            rinv: self.rinv.clone(),
+            q: pick(&self.q),
+            g: pick(&self.g),
+        }
+    }
+
+    /// [`Self::solve`] over every plant.
+    fn solve_all(&self, lam: &[f64], t: &[f64], d: &GridInput, defect: bool) -> Result<Sweep> {
         let (n, np) = (self.n, self.np);
         let mut wk = self.work();
         // Π(0) = blkdiag(λ_a G_a).
@@ -1158,6 +1233,37 @@ impl Structure {
 }
 
 impl Sweep {
+    /// The sweep `self` of the plants `keep` of `full` (the structure `sub`) as a sweep of all
+    /// plants: the gains of the others are zero.
+    fn expand(self, full: &Structure, sub: &Structure, keep: &[usize]) -> Sweep {
+        let (n, ns, m) = (full.n, sub.n, full.m);
+        let segs = self
+            .segs
+            .into_iter()
+            .map(|s| {
+                let mut kw = vec![0.0; (s.order + 1) * n * m];
+                for j in 0..=s.order {
+                    for l in 0..m {
+                        for (i, &a) in keep.iter().enumerate() {
+                            let src = (j * m + l) * ns + sub.xoff[i];
+                            let dst = (j * m + l) * n + full.xoff[a];
+                            kw[dst..dst + full.sizes[a]]
+                                .copy_from_slice(&s.kw[src..src + full.sizes[a]]);
+                        }
+                    }
+                }
+                Segment { kw, ..s }
+            })
+            .collect();
+        Sweep {
+            segs,
+            n,
+            m,
+            residual: self.residual,
+            orders: self.orders,
+        }
+    }
+
     fn seg_at(&self, t: f64) -> &Segment {
         // Segments are in increasing t; the first whose end is ≥ t.
         let i = self.segs.partition_point(|s| s.t_end < t);
