@@ -50,6 +50,17 @@ use oism_core::{Error, Result, Table};
 /// `(d0, d1, X d0, X d1)`: the known-input products fused into a pass over X.
 type DProducts<'a> = Option<(&'a [f64], &'a [f64], &'a mut [f64], &'a mut [f64])>;
 
+/// The inputs of one Taylor order that every block row reads (see [`Structure::order`]).
+#[derive(Clone, Copy)]
+struct OrderArgs<'a> {
+    x: &'a [f64],
+    kh: &'a [Vec<f64>],
+    wt: &'a [Vec<f64>],
+    k: usize,
+    scale: f64,
+    q_add: Option<&'a [f64]>,
+}
+
 /// The n̄ from which one Taylor order runs its block rows in parallel (below, the pool's
 /// overhead is comparable with the order's work).
 pub const PARALLEL_MIN_N: usize = 64;
@@ -297,14 +308,14 @@ impl Structure {
         for l in 0..self.m {
             let bt = &self.bt[l * n..(l + 1) * n];
             let wl = &mut w[l * n..(l + 1) * n];
-            mat_vec_acc(blk, na, nb, &bt[rb..rb + nb], &mut wl[ra..ra + na]);
+            mat_vec_acc::<0>(blk, na, nb, &bt[rb..rb + nb], &mut wl[ra..ra + na]);
             if a != b {
                 mat_t_vec_acc(blk, na, nb, &bt[ra..ra + na], &mut wl[rb..rb + nb]);
             }
         }
         if let Some((d0, d1, p0, p1)) = pd {
-            mat_vec_acc(blk, na, nb, &d0[rb..rb + nb], &mut p0[ra..ra + na]);
-            mat_vec_acc(blk, na, nb, &d1[rb..rb + nb], &mut p1[ra..ra + na]);
+            mat_vec_acc::<0>(blk, na, nb, &d0[rb..rb + nb], &mut p0[ra..ra + na]);
+            mat_vec_acc::<0>(blk, na, nb, &d1[rb..rb + nb], &mut p1[ra..ra + na]);
             if a != b {
                 mat_t_vec_acc(blk, na, nb, &d0[ra..ra + na], &mut p0[rb..rb + nb]);
                 mat_t_vec_acc(blk, na, nb, &d1[ra..ra + na], &mut p1[rb..rb + nb]);
@@ -342,6 +353,10 @@ impl Structure {
     /// (`kh[i] = Ŵ_i' = K_i`, `wt[i] = W_i'`, m×n̄ each), where `add` is `blkdiag(λ_a Q_a)` when
     /// given; fused with `w_next = (nxt B)'` (and its d products) and the accumulations
     /// `acc_i += coef_i · nxt`. Returns max |nxt_ij|.
+    ///
+    /// One recursion ([`Self::order_rows`]) for every layout: compiled for a common plant size
+    /// `K` (unrolled, wider vectors for the K-wide rows) when all plants have one of the sizes
+    /// below, for any sizes otherwise (`K = 0`).
     #[allow(clippy::too_many_arguments)]
     fn order(
         &self,
@@ -353,115 +368,52 @@ impl Structure {
         scale: f64,
         q_add: Option<&[f64]>,
         w_next: &mut [f64],
-        mut pd: DProducts<'_>,
+        pd: DProducts<'_>,
         accs: &mut [(f64, &mut [f64])],
     ) -> f64 {
-        w_next.iter_mut().for_each(|v| *v = 0.0);
-        if let Some((_, _, p0, p1)) = pd.as_mut() {
-            p0.iter_mut().for_each(|v| *v = 0.0);
-            p1.iter_mut().for_each(|v| *v = 0.0);
+        let op = OrderArgs {
+            x,
+            kh,
+            wt,
+            k,
+            scale,
+            q_add,
+        };
+        macro_rules! fixed {
+            ($($kk:literal),*) => {
+                match self.uniform_size() {
+                    $( Some($kk) => self.order_split::<$kk>(&op, nxt, w_next, pd, accs), )*
+                    _ => self.order_split::<0>(&op, nxt, w_next, pd, accs),
+                }
+            };
         }
-        // All blocks of one small size: the fixed-size kernel (unrolled, no bounds checks).
-        if let Some(k0) = self.uniform_size() {
-            macro_rules! fixed {
-                ($($kk:literal),*) => {
-                    match k0 {
-                        $( $kk => return self.order_split::<$kk>(x, nxt, kh, wt, k, scale, q_add, w_next, pd, accs), )*
-                        _ => {}
-                    }
-                };
-            }
-            fixed!(1, 2, 3, 4, 5, 6, 8);
-        }
-        let (np, n, m) = (self.np, self.n, self.m);
-        let mut amax = 0.0f64;
-        for a in 0..np {
-            let (na, ra) = (self.sizes[a], self.xoff[a]);
-            for b in a..np {
-                let (nb, rb) = (self.sizes[b], self.xoff[b]);
-                let o = self.boff[a * np + b];
-                let len = na * nb;
-                let out = &mut nxt[o..o + len];
-                block_lin(&x[o..o + len], &self.a[a], &self.a[b], na, nb, out);
-                for i in 0..=k {
-                    for l in 0..m {
-                        let u = &kh[i][l * n + ra..l * n + ra + na];
-                        let v = &wt[k - i][l * n + rb..l * n + rb + nb];
-                        rank1_sub(out, u, v);
-                    }
-                }
-                if a == b {
-                    if let Some(lam) = q_add {
-                        for (e, q) in out.iter_mut().zip(&self.q[a]) {
-                            *e += lam[a] * q;
-                        }
-                    }
-                    // Keep the diagonal blocks exactly symmetric.
-                    for i in 0..na {
-                        for j in i + 1..na {
-                            let v = 0.5 * (out[i * na + j] + out[j * na + i]);
-                            out[i * na + j] = v;
-                            out[j * na + i] = v;
-                        }
-                    }
-                }
-                for e in out.iter_mut() {
-                    *e *= scale;
-                    amax = amax.max(e.abs());
-                }
-                let out = &nxt[o..o + len];
-                for (coef, acc) in accs.iter_mut() {
-                    for (av, ov) in acc[o..o + len].iter_mut().zip(out) {
-                        *av += *coef * ov;
-                    }
-                }
-                self.block_products(
-                    a,
-                    b,
-                    out,
-                    w_next,
-                    pd.as_mut()
-                        .map(|(d0, d1, p0, p1)| (*d0, *d1, &mut **p0, &mut **p1)),
-                );
-            }
-        }
-        amax
+        fixed!(1, 2, 3, 4, 5, 6, 8)
     }
 
-    /// [`Self::order_fixed`] over all block rows: serial for small systems; from
-    /// [`PARALLEL_MIN_N`] on, the rows in chunks of about equal work on rayon's pool, each chunk
-    /// with its own partial `w_next` and d products, summed in chunk order afterwards (so the
-    /// result does not depend on the scheduling).
-    #[allow(clippy::too_many_arguments)]
+    /// [`Self::order_rows`] over all block rows: serial for small systems (and for plants of
+    /// unequal sizes, `K = 0`); from [`PARALLEL_MIN_N`] on, the rows in chunks of about equal
+    /// work on rayon's pool, each chunk with its own partial `w_next` and d products, summed in
+    /// chunk order afterwards (so the result does not depend on the scheduling).
     fn order_split<const K: usize>(
         &self,
-        x: &[f64],
+        op: &OrderArgs<'_>,
         nxt: &mut [f64],
-        kh: &[Vec<f64>],
-        wt: &[Vec<f64>],
-        k: usize,
-        scale: f64,
-        q_add: Option<&[f64]>,
         w_next: &mut [f64],
         mut pd: DProducts<'_>,
         accs: &mut [(f64, &mut [f64])],
     ) -> f64 {
         let np = self.np;
         let threads = rayon::current_num_threads();
-        if self.n < PARALLEL_MIN_N || threads < 2 {
-            return self.order_fixed::<K>(
-                ((0, np), 0),
-                x,
-                nxt,
-                kh,
-                wt,
-                k,
-                scale,
-                q_add,
-                w_next,
-                pd,
-                accs,
-            );
+        let zero = |w: &mut [f64], pd: &mut DProducts<'_>| {
+            w.iter_mut().for_each(|v| *v = 0.0);
+            if let Some((_, _, p0, p1)) = pd.as_mut() {
+                p0.iter_mut().for_each(|v| *v = 0.0);
+                p1.iter_mut().for_each(|v| *v = 0.0);
+            }
+        };
+        if K == 0 || self.n < PARALLEL_MIN_N || threads < 2 {
+            zero(w_next, &mut pd);
+            return self.order_rows::<K>((0, np), 0, op, nxt, w_next, pd, accs);
         }
         // Row a holds np − a blocks: cut where the running count passes each chunk's share.
         let chunks = (2 * threads).min(np);
@@ -519,15 +471,11 @@ impl Structure {
                     (vec![], vec![])
                 };
                 let pdi = d.map(|(d0, d1)| (d0, d1, &mut p0[..], &mut p1[..]));
-                let amax = self.order_fixed::<K>(
-                    ((cuts[i], cuts[i + 1]), starts[i]),
-                    x,
+                let amax = self.order_rows::<K>(
+                    (cuts[i], cuts[i + 1]),
+                    starts[i],
+                    op,
                     nxt_i,
-                    kh,
-                    wt,
-                    k,
-                    scale,
-                    q_add,
                     &mut w,
                     pdi,
                     &mut acc_i,
@@ -535,11 +483,7 @@ impl Structure {
                 (amax, w, p0, p1)
             })
             .collect();
-        w_next.iter_mut().for_each(|v| *v = 0.0);
-        if let Some((_, _, p0, p1)) = pd.as_mut() {
-            p0.iter_mut().for_each(|v| *v = 0.0);
-            p1.iter_mut().for_each(|v| *v = 0.0);
-        }
+        zero(w_next, &mut pd);
         let mut amax = 0.0f64;
         for (a, w, q0, q1) in results {
             amax = amax.max(a);
@@ -558,51 +502,40 @@ impl Structure {
         self.sizes.iter().all(|&s| s == k).then_some(k)
     }
 
-    /// [`Self::order`] for plants all of size `K`: the same code compiled for AVX2 where the CPU
-    /// has it (wider vectors for the K-wide rows; no FMA contraction, so the same rounding).
+    /// The block rows `rows` of [`Self::order`] (`nxt`, `accs` start at packed offset `base`;
+    /// `w_next` and the d products are accumulated into, not cleared), compiled for AVX2 where
+    /// the CPU has it (no FMA contraction, so the same rounding).
     #[allow(clippy::too_many_arguments)]
-    fn order_fixed<const K: usize>(
+    fn order_rows<const K: usize>(
         &self,
-        part: ((usize, usize), usize),
-        x: &[f64],
+        rows: (usize, usize),
+        base: usize,
+        op: &OrderArgs<'_>,
         nxt: &mut [f64],
-        kh: &[Vec<f64>],
-        wt: &[Vec<f64>],
-        k: usize,
-        scale: f64,
-        q_add: Option<&[f64]>,
         w_next: &mut [f64],
         pd: DProducts<'_>,
         accs: &mut [(f64, &mut [f64])],
     ) -> f64 {
         // The closure is inlined into pulp's target-feature entry points.
-        struct Op<'s, 'a, 'b, const K: usize> {
+        struct Op<'s, 'a, 'b, 'c, const K: usize> {
             st: &'s Structure,
-            part: ((usize, usize), usize),
-            x: &'a [f64],
+            rows: (usize, usize),
+            base: usize,
+            op: &'a OrderArgs<'c>,
             nxt: &'a mut [f64],
-            kh: &'a [Vec<f64>],
-            wt: &'a [Vec<f64>],
-            k: usize,
-            scale: f64,
-            q_add: Option<&'a [f64]>,
             w_next: &'a mut [f64],
             pd: DProducts<'a>,
             accs: &'a mut [(f64, &'b mut [f64])],
         }
-        impl<const K: usize> pulp::WithSimd for Op<'_, '_, '_, K> {
+        impl<const K: usize> pulp::WithSimd for Op<'_, '_, '_, '_, K> {
             type Output = f64;
             #[inline(always)]
             fn with_simd<S: pulp::Simd>(self, _: S) -> f64 {
-                self.st.order_fixed_body::<K>(
-                    self.part,
-                    self.x,
+                self.st.order_body::<K>(
+                    self.rows,
+                    self.base,
+                    self.op,
                     self.nxt,
-                    self.kh,
-                    self.wt,
-                    self.k,
-                    self.scale,
-                    self.q_add,
                     self.w_next,
                     self.pd,
                     self.accs,
@@ -611,159 +544,106 @@ impl Structure {
         }
         pulp::Arch::new().dispatch(Op::<K> {
             st: self,
-            part,
-            x,
+            rows,
+            base,
+            op,
             nxt,
-            kh,
-            wt,
-            k,
-            scale,
-            q_add,
             w_next,
             pd,
             accs,
         })
     }
 
+    /// The recursion of [`Self::order`] on the block rows `rows`, for plants all of size `K`
+    /// (`K > 0`: the sizes are constants, the block accumulates in registers) or of any sizes
+    /// (`K = 0`).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn order_fixed_body<const K: usize>(
+    fn order_body<const K: usize>(
         &self,
-        (rows, base): ((usize, usize), usize),
-        x: &[f64],
+        rows: (usize, usize),
+        base: usize,
+        op: &OrderArgs<'_>,
         nxt: &mut [f64],
-        kh: &[Vec<f64>],
-        wt: &[Vec<f64>],
-        k: usize,
-        scale: f64,
-        q_add: Option<&[f64]>,
         w_next: &mut [f64],
         mut pd: DProducts<'_>,
         accs: &mut [(f64, &mut [f64])],
     ) -> f64 {
+        let OrderArgs {
+            x,
+            kh,
+            wt,
+            k,
+            scale,
+            q_add,
+        } = *op;
         let (np, n, m) = (self.np, self.n, self.m);
+        let size = |a: usize| if K > 0 { K } else { self.sizes[a] };
+        let off = |a: usize| if K > 0 { a * K } else { self.xoff[a] };
+        // The block being formed: on the stack for a fixed size, in place otherwise.
+        let mut local = [0.0f64; 64];
         let mut amax = 0.0f64;
-        let arr = |v: &[f64]| -> [f64; K] { v.try_into().expect("block shape") };
         for a in rows.0..rows.1 {
-            let ra = a * K;
-            let aa: &[[f64; K]; K] = self.a[a]
-                .as_chunks::<K>()
-                .0
-                .try_into()
-                .expect("block shape");
+            let (na, ra) = (size(a), off(a));
             for b in a..np {
-                let rb = b * K;
-                let ab: &[[f64; K]; K] = self.a[b]
-                    .as_chunks::<K>()
-                    .0
-                    .try_into()
-                    .expect("block shape");
+                let (nb, rb) = (size(b), off(b));
                 let o = self.boff[a * np + b];
-                let xb: &[[f64; K]; K] = x[o..o + K * K]
-                    .as_chunks::<K>()
-                    .0
-                    .try_into()
-                    .expect("block shape");
-                let mut acc = [[0.0f64; K]; K];
-                for i in 0..K {
-                    for l in 0..K {
-                        let (xil, ail) = (xb[i][l], aa[l][i]);
-                        for j in 0..K {
-                            acc[i][j] += xil * ab[l][j] + ail * xb[l][j];
+                let len = na * nb;
+                let out = &mut nxt[o - base..o - base + len];
+                {
+                    let acc: &mut [f64] = if K > 0 { &mut local[..K * K] } else { out };
+                    block_lin(&x[o..o + len], &self.a[a], &self.a[b], na, nb, acc);
+                    for i in 0..=k {
+                        for l in 0..m {
+                            let u = &kh[i][l * n + ra..l * n + ra + na];
+                            let v = &wt[k - i][l * n + rb..l * n + rb + nb];
+                            rank1_sub(acc, u, v);
                         }
                     }
-                }
-                for i in 0..=k {
-                    for l in 0..m {
-                        let u = arr(&kh[i][l * n + ra..l * n + ra + K]);
-                        let v = arr(&wt[k - i][l * n + rb..l * n + rb + K]);
-                        for r in 0..K {
-                            for c in 0..K {
-                                acc[r][c] -= u[r] * v[c];
+                    if a == b {
+                        if let Some(lam) = q_add {
+                            for (e, q) in acc.iter_mut().zip(&self.q[a][..len]) {
+                                *e += lam[a] * q;
+                            }
+                        }
+                        // Keep the diagonal blocks exactly symmetric.
+                        for i in 0..na {
+                            for j in i + 1..na {
+                                let v = 0.5 * (acc[i * na + j] + acc[j * na + i]);
+                                acc[i * na + j] = v;
+                                acc[j * na + i] = v;
                             }
                         }
                     }
-                }
-                if a == b {
-                    if let Some(lam) = q_add {
-                        let qa: &[[f64; K]; K] = self.q[a]
-                            .as_chunks::<K>()
-                            .0
-                            .try_into()
-                            .expect("block shape");
-                        for r in 0..K {
-                            for c in 0..K {
-                                acc[r][c] += lam[a] * qa[r][c];
-                            }
-                        }
-                    }
-                    for r in 0..K {
-                        for c in r + 1..K {
-                            let v = 0.5 * (acc[r][c] + acc[c][r]);
-                            acc[r][c] = v;
-                            acc[c][r] = v;
-                        }
+                    for e in acc.iter_mut() {
+                        *e *= scale;
+                        amax = amax.max(e.abs());
                     }
                 }
-                for r in 0..K {
-                    for c in 0..K {
-                        acc[r][c] *= scale;
-                        amax = amax.max(acc[r][c].abs());
-                    }
-                }
-                let out: &mut [[f64; K]; K] = nxt[o - base..o - base + K * K]
-                    .as_chunks_mut::<K>()
-                    .0
-                    .try_into()
-                    .expect("block shape");
-                *out = acc;
+                let blk: &[f64] = if K > 0 {
+                    nxt[o - base..o - base + len].copy_from_slice(&local[..K * K]);
+                    &local[..K * K]
+                } else {
+                    &nxt[o - base..o - base + len]
+                };
                 for (coef, accv) in accs.iter_mut() {
-                    let av: &mut [[f64; K]; K] = accv[o - base..o - base + K * K]
-                        .as_chunks_mut::<K>()
-                        .0
-                        .try_into()
-                        .expect("block shape");
-                    for r in 0..K {
-                        for c in 0..K {
-                            av[r][c] += *coef * acc[r][c];
-                        }
+                    for (av, ov) in accv[o - base..o - base + len].iter_mut().zip(blk) {
+                        *av += *coef * ov;
                     }
                 }
                 for l in 0..m {
                     let bt = &self.bt[l * n..(l + 1) * n];
-                    let (bta, btb) = (arr(&bt[ra..ra + K]), arr(&bt[rb..rb + K]));
                     let wl = &mut w_next[l * n..(l + 1) * n];
-                    let mut wa = arr(&wl[ra..ra + K]);
-                    for r in 0..K {
-                        for c in 0..K {
-                            wa[r] += acc[r][c] * btb[c];
-                        }
-                    }
-                    wl[ra..ra + K].copy_from_slice(&wa);
+                    mat_vec_acc::<K>(blk, na, nb, &bt[rb..rb + nb], &mut wl[ra..ra + na]);
                     if a != b {
-                        let mut wb = arr(&wl[rb..rb + K]);
-                        for r in 0..K {
-                            for c in 0..K {
-                                wb[c] += acc[r][c] * bta[r];
-                            }
-                        }
-                        wl[rb..rb + K].copy_from_slice(&wb);
+                        mat_t_vec_acc(blk, na, nb, &bt[ra..ra + na], &mut wl[rb..rb + nb]);
                     }
                 }
                 if let Some((d0, d1, p0, p1)) = pd.as_mut() {
                     for (dv, pv) in [(&d0[..], &mut p0[..]), (&d1[..], &mut p1[..])] {
-                        let (da, db) = (arr(&dv[ra..ra + K]), arr(&dv[rb..rb + K]));
-                        for r in 0..K {
-                            for c in 0..K {
-                                pv[ra + r] += acc[r][c] * db[c];
-                            }
-                        }
+                        mat_vec_acc::<K>(blk, na, nb, &dv[rb..rb + nb], &mut pv[ra..ra + na]);
                         if a != b {
-                            for r in 0..K {
-                                for c in 0..K {
-                                    pv[rb + c] += acc[r][c] * da[r];
-                                }
-                            }
+                            mat_t_vec_acc(blk, na, nb, &dv[ra..ra + na], &mut pv[rb..rb + nb]);
                         }
                     }
                 }
@@ -1587,16 +1467,28 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// `y += X v` for a row-major na×nb block X.
-#[inline]
-fn mat_vec_acc(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
-    for i in 0..na {
-        y[i] += dot(&x[i * nb..(i + 1) * nb], v);
+/// `y += X v` for a row-major na×nb block X: each row's dot product added to y (`K = 0`), or
+/// accumulated into y term by term (`K × K` blocks, the fixed-size kernel's order).
+#[inline(always)]
+fn mat_vec_acc<const K: usize>(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
+    if K > 0 {
+        let x: &[[f64; K]; K] = x.as_chunks::<K>().0.try_into().expect("block shape");
+        let v: &[f64; K] = v.try_into().expect("block shape");
+        let y: &mut [f64; K] = y.try_into().expect("block shape");
+        for r in 0..K {
+            for c in 0..K {
+                y[r] += x[r][c] * v[c];
+            }
+        }
+    } else {
+        for i in 0..na {
+            y[i] += dot(&x[i * nb..(i + 1) * nb], v);
+        }
     }
 }
 
 /// `y += X' v` for a row-major na×nb block X.
-#[inline]
+#[inline(always)]
 fn mat_t_vec_acc(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
     for i in 0..na {
         let vi = v[i];
@@ -1607,7 +1499,7 @@ fn mat_t_vec_acc(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
 }
 
 /// `out −= u v'` (row-major |u|×|v|).
-#[inline]
+#[inline(always)]
 fn rank1_sub(out: &mut [f64], u: &[f64], v: &[f64]) {
     let nb = v.len();
     for (i, &ui) in u.iter().enumerate() {
@@ -1618,7 +1510,7 @@ fn rank1_sub(out: &mut [f64], u: &[f64], v: &[f64]) {
 }
 
 /// `out = X A_b + A_a' X` for a row-major na×nb block X, specialised for equal small sizes.
-#[inline]
+#[inline(always)]
 fn block_lin(x: &[f64], aa: &[f64], ab: &[f64], na: usize, nb: usize, out: &mut [f64]) {
     macro_rules! fixed {
         ($($k:literal),*) => {
