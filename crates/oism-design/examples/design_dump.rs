@@ -1,9 +1,10 @@
 //! Dumps the min-max design of N random plants (the `design_scaling` family) to a text file,
 //! every number in full precision, to compare two builds: `cargo run --release -p oism-design
-//! --example design_dump -- N out.txt [auto|dense|structured]`, then `design_dump diff a b`.
-use nalgebra::DVector;
+//! --example design_dump -- N out.txt [auto|dense|structured|mixed]`, then `design_dump diff a b`
+//! (`mixed`: structured, N plants of sizes 2, 3, 4, 5, … and m = 2, the any-size kernels).
+use nalgebra::{DMatrix, DVector};
 use oism_design::testing::random_system;
-use oism_design::{minmax_lq_with, MinMaxOptions, RiccatiMethod};
+use oism_design::{minmax_lq_with, KnownInput, MinMaxOptions, MultiPlant, Plant, RiccatiMethod};
 use std::fmt::Write;
 
 fn main() {
@@ -14,10 +15,14 @@ fn main() {
     let nplants: usize = args[0].parse().unwrap();
     let method = match args.get(2).map(|s| s.as_str()) {
         Some("dense") => RiccatiMethod::Dense,
-        Some("structured") => RiccatiMethod::Structured,
+        Some("structured" | "mixed") => RiccatiMethod::Structured,
         _ => RiccatiMethod::Auto,
     };
-    let (sys, _) = random_system(1, nplants, 4, 2, 1, None, -0.5);
+    let sys = if args.get(2).map(|s| s.as_str()) == Some("mixed") {
+        mixed(nplants)
+    } else {
+        random_system(1, nplants, 4, 2, 1, None, -0.5).0
+    };
     let x0 = DVector::from_fn(sys.n(), |i, _| ((i * 7) % 5) as f64 * 0.2 - 0.4);
     let t = std::time::Instant::now();
     let des = minmax_lq_with(&sys, &x0, 5.0, &MinMaxOptions::default(), method).unwrap();
@@ -45,6 +50,28 @@ fn main() {
     line("schedule_values", &des.schedule.values);
     line("schedule_slopes", &des.schedule.slopes);
     std::fs::write(&args[1], s).unwrap();
+}
+
+/// Plants of sizes 2, 3, 4, 5, 2, … with two inputs (R not diagonal).
+fn mixed(nplants: usize) -> MultiPlant {
+    let mut rng = oism_design::simulate::SplitMix64::new(99);
+    loop {
+        let plants: Option<Vec<Plant>> = (0..nplants)
+            .map(|i| {
+                let n = 2 + i % 4;
+                let a = DMatrix::from_fn(n, n, |i, j| {
+                    rng.normal() / (n as f64).sqrt() - if i == j { 0.5 } else { 0.0 }
+                });
+                let b = DMatrix::from_fn(n, 2, |_, _| rng.normal());
+                let c = DMatrix::from_fn(2, n, |_, _| rng.normal());
+                Plant::new(a, b, c, None, None, KnownInput::Zero).ok()
+            })
+            .collect();
+        let r = DMatrix::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
+        if let Some(s) = plants.and_then(|p| MultiPlant::new(p, r).ok()) {
+            return s;
+        }
+    }
 }
 
 /// Largest differences per line: absolute, and relative to the line's largest |entry|.
