@@ -145,6 +145,8 @@ pub struct Sweep {
     pub residual: f64,
     /// Taylor orders used, summed over the steps (a cost measure).
     pub orders: usize,
+    /// The column ranges of K where it may be nonzero (the weighted plants'), increasing.
+    cols: Vec<(usize, usize)>,
 }
 
 /// Work space of one sweep.
@@ -904,6 +906,7 @@ impl Structure {
             m: self.m,
             residual,
             orders,
+            cols: vec![(0, n)],
         })
     }
 
@@ -1141,6 +1144,10 @@ impl Sweep {
             m,
             residual: self.residual,
             orders: self.orders,
+            cols: keep
+                .iter()
+                .map(|&a| (full.xoff[a], full.xoff[a] + full.sizes[a]))
+                .collect(),
         }
     }
 
@@ -1273,8 +1280,12 @@ impl Sweep {
                         let f = sign * binom[k][jj] * s.h.powi((k - jj) as i32);
                         let src = &s.kw[k * n * m..(k + 1) * n * m];
                         let dst = &mut kh[jj * n * m..(jj + 1) * n * m];
-                        for e in 0..n * m {
-                            dst[e] += f * src[e];
+                        for l in 0..m {
+                            for &(c0, c1) in &self.cols {
+                                for e in l * n + c0..l * n + c1 {
+                                    dst[e] += f * src[e];
+                                }
+                            }
                         }
                         for l in 0..m {
                             vh[jj * m + l] += f * s.kv[k * m + l];
@@ -1285,6 +1296,7 @@ impl Sweep {
                 let mut samples = vec![];
                 let xend = advance(
                     st,
+                    &self.cols,
                     &x,
                     &kh,
                     &vh,
@@ -1325,6 +1337,7 @@ impl Sweep {
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn advance(
     st: &Structure,
+    cols: &[(usize, usize)],
     x0: &[f64],
     kh: &[f64],
     vh: &[f64],
@@ -1353,9 +1366,12 @@ fn advance(
         for i in 0..=j.min(kmax) {
             let ki = &kh[i * n * m..(i + 1) * n * m];
             let xv = &xc[j - i];
-            for r in 0..n {
-                for l in 0..m {
-                    uj[l] -= ki[l * n + r] * xv[r];
+            // Only the weighted plants' columns of K are nonzero.
+            for &(c0, c1) in cols {
+                for r in c0..c1 {
+                    for l in 0..m {
+                        uj[l] -= ki[l * n + r] * xv[r];
+                    }
                 }
             }
         }
@@ -1404,7 +1420,21 @@ fn advance(
         let hh = 0.5 * h;
         let (p1, p2): (Vec<(usize, f64)>, Vec<(usize, f64)>) =
             pts.iter().partition(|(_, s)| *s < hh);
-        let xm = advance(st, x0, kh, vh, kmax, d0, d1, hh, &p1, binom, out, depth + 1)?;
+        let xm = advance(
+            st,
+            cols,
+            x0,
+            kh,
+            vh,
+            kmax,
+            d0,
+            d1,
+            hh,
+            &p1,
+            binom,
+            out,
+            depth + 1,
+        )?;
         let mut kh2 = vec![0.0; kh.len()];
         let mut vh2 = vec![0.0; vh.len()];
         for jj in 0..=kmax {
@@ -1422,6 +1452,7 @@ fn advance(
         let p2: Vec<(usize, f64)> = p2.into_iter().map(|(i, s)| (i, s - hh)).collect();
         return advance(
             st,
+            cols,
             &xm,
             &kh2,
             &vh2,
@@ -1452,8 +1483,10 @@ fn advance(
             let kj = &kh[j * n * m..(j + 1) * n * m];
             for l in 0..m {
                 let mut acc = vh[j * m + l];
-                for r in 0..n {
-                    acc += kj[l * n + r] * xv[r];
+                for &(c0, c1) in cols {
+                    for r in c0..c1 {
+                        acc += kj[l * n + r] * xv[r];
+                    }
                 }
                 uv[l] = uv[l] * s - acc;
             }
