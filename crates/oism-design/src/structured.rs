@@ -532,8 +532,9 @@ impl Structure {
         impl<const K: usize> pulp::WithSimd for Op<'_, '_, '_, '_, K> {
             type Output = f64;
             #[inline(always)]
-            fn with_simd<S: pulp::Simd>(self, _: S) -> f64 {
-                self.st.order_body::<K>(
+            fn with_simd<S: pulp::Simd>(self, simd: S) -> f64 {
+                self.st.order_body::<K, S>(
+                    simd,
                     self.rows,
                     self.base,
                     self.op,
@@ -544,7 +545,7 @@ impl Structure {
                 )
             }
         }
-        pulp::Arch::new().dispatch(Op::<K> {
+        let op = Op::<K> {
             st: self,
             rows,
             base,
@@ -553,7 +554,15 @@ impl Structure {
             w_next,
             pd,
             accs,
-        })
+        };
+        // Rows of 4 are one AVX2 vector (AVX-512's are 8 wide).
+        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+        if K == 4 {
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                return pulp::Simd::vectorize(v3, op);
+            }
+        }
+        pulp::Arch::new().dispatch(op)
     }
 
     /// The recursion of [`Self::order`] on the block rows `rows`, for plants all of size `K`
@@ -561,8 +570,9 @@ impl Structure {
     /// (`K = 0`).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn order_body<const K: usize>(
+    fn order_body<const K: usize, S: pulp::Simd>(
         &self,
+        simd: S,
         rows: (usize, usize),
         base: usize,
         op: &OrderArgs<'_>,
@@ -595,11 +605,38 @@ impl Structure {
                 {
                     let acc: &mut [f64] = if K > 0 { &mut local[..K * K] } else { out };
                     block_lin(&x[o..o + len], &self.a[a], &self.a[b], na, nb, acc);
-                    for i in 0..=k {
-                        for l in 0..m {
-                            let u = &kh[i][l * n + ra..l * n + ra + na];
-                            let v = &wt[k - i][l * n + rb..l * n + rb + nb];
-                            rank1_sub(acc, u, v);
+                    if K > 0 && K == S::F64_LANES {
+                        // A row is one vector: the same products and differences, entry by
+                        // entry, as `rank1_sub`.
+                        use pulp::bytemuck::{bytes_of, cast_slice, cast_slice_mut};
+                        let load = |v: &[f64]| -> S::f64s {
+                            pulp::bytemuck::pod_read_unaligned(cast_slice(&v[..K]))
+                        };
+                        let mut rws = [simd.splat_f64s(0.0); K];
+                        for (r, row) in rws.iter_mut().enumerate() {
+                            *row = load(&acc[r * K..]);
+                        }
+                        for i in 0..=k {
+                            for l in 0..m {
+                                let u = &kh[i][l * n + ra..l * n + ra + K];
+                                let v = load(&wt[k - i][l * n + rb..]);
+                                for r in 0..K {
+                                    let p = simd.mul_f64s(simd.splat_f64s(u[r]), v);
+                                    rws[r] = simd.sub_f64s(rws[r], p);
+                                }
+                            }
+                        }
+                        for (r, row) in rws.iter().enumerate() {
+                            cast_slice_mut::<f64, u8>(&mut acc[r * K..(r + 1) * K])
+                                .copy_from_slice(bytes_of(row));
+                        }
+                    } else {
+                        for i in 0..=k {
+                            for l in 0..m {
+                                let u = &kh[i][l * n + ra..l * n + ra + na];
+                                let v = &wt[k - i][l * n + rb..l * n + rb + nb];
+                                rank1_sub(acc, u, v);
+                            }
                         }
                     }
                     if a == b {
