@@ -654,10 +654,14 @@ impl Structure {
                             }
                         }
                     }
-                    for e in acc.iter_mut() {
+                    // Four running maxima, not one chain of len dependent ones: the same max
+                    // (exact in any order; f64::max skips NaN in any order too).
+                    let mut mx = [0.0f64; 4];
+                    for (i, e) in acc.iter_mut().enumerate() {
                         *e *= scale;
-                        amax = amax.max(e.abs());
+                        mx[i % 4] = mx[i % 4].max(e.abs());
                     }
+                    amax = amax.max(mx[0].max(mx[1]).max(mx[2].max(mx[3])));
                 }
                 let blk: &[f64] = if K > 0 {
                     nxt[o - base..o - base + len].copy_from_slice(&local[..K * K]);
