@@ -1634,6 +1634,70 @@ mod tests {
     use crate::testing::random_system;
     use nalgebra::DVector;
 
+    /// A sweep at weights with zeros leaves those plants out: the same gains as the sweep of
+    /// every plant (whose blocks of the unweighted plants stay exactly zero), bit for bit.
+    #[test]
+    fn zero_weights_leave_their_plants_out() {
+        let (sys, _) = random_system(3, 8, 4, 2, 1, None, -0.5);
+        let st = super::Structure::new(&sys);
+        let t = super::Structure::uniform_panels(2.0, 60);
+        let d = crate::riccati::GridInput::Constant(DVector::from_fn(sys.n(), |i, _| {
+            0.1 * (i % 3) as f64 - 0.1
+        }));
+        let mut lam = vec![0.0; 8];
+        (lam[1], lam[4], lam[5]) = (0.5, 0.3, 0.2);
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let (part, all) = one.install(|| {
+            (
+                st.solve(&lam, &t, &d, true).unwrap(),
+                st.solve_all(&lam, &t, &d, true).unwrap(),
+            )
+        });
+        assert_eq!(part.cols, vec![(4, 8), (16, 20), (20, 24)]);
+        assert_eq!(part.orders, all.orders);
+        assert_eq!(part.residual, all.residual);
+        let (a, b) = (part.gain_table(2.0, 200), all.gain_table(2.0, 200));
+        assert!(a.values.iter().any(|v| *v != 0.0));
+        assert_eq!(a.values, b.values);
+        assert_eq!(a.slopes, b.slopes);
+        let x0 = DVector::from_fn(sys.n(), |i, _| 0.3 - 0.05 * i as f64);
+        let (ma, mb) = (
+            part.motion(&st, &x0, &t, &d).unwrap(),
+            all.motion(&st, &x0, &t, &d).unwrap(),
+        );
+        assert_eq!(ma.x, mb.x);
+        assert_eq!(ma.u, mb.u);
+    }
+
+    /// The structured design's weights are zero or at least WEIGHT_FLOOR (the master's
+    /// interior point leaves ~1e-13 on the inactive plants, which the sweep sets to zero).
+    #[test]
+    fn inactive_weights_are_zero() {
+        let (sys, _) = random_system(1, 8, 4, 2, 1, None, -0.5);
+        let x0 = DVector::from_fn(sys.n(), |i, _| ((i * 7) % 5) as f64 * 0.2 - 0.4);
+        let des = minmax_lq_with(
+            &sys,
+            &x0,
+            2.0,
+            &MinMaxOptions::default(),
+            RiccatiMethod::Structured,
+        )
+        .unwrap();
+        let support = des.weights.iter().filter(|w| **w > 0.0).count();
+        assert!(support >= 2 && support < 8, "{:?}", des.weights);
+        for w in &des.weights {
+            assert!(
+                *w == 0.0 || *w >= crate::minmax::WEIGHT_FLOOR,
+                "{:?}",
+                des.weights
+            );
+        }
+        assert!(des.gap <= 1e-9 * des.value.abs().max(1.0));
+    }
+
     /// The block rows split over the pool (n̄ ≥ PARALLEL_MIN_N) give the serial sweep's design:
     /// only the summation order of the `W B` and d products differs.
     #[test]
