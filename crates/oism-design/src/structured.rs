@@ -1687,7 +1687,7 @@ mod tests {
         )
         .unwrap();
         let support = des.weights.iter().filter(|w| **w > 0.0).count();
-        assert!(support >= 2 && support < 8, "{:?}", des.weights);
+        assert!((2..8).contains(&support), "{:?}", des.weights);
         for w in &des.weights {
             assert!(
                 *w == 0.0 || *w >= crate::minmax::WEIGHT_FLOOR,
