@@ -50,6 +50,17 @@ use oism_core::{Error, Result, Table};
 /// `(d0, d1, X d0, X d1)`: the known-input products fused into a pass over X.
 type DProducts<'a> = Option<(&'a [f64], &'a [f64], &'a mut [f64], &'a mut [f64])>;
 
+/// The inputs of one Taylor order that every block row reads (see [`Structure::order`]).
+#[derive(Clone, Copy)]
+struct OrderArgs<'a> {
+    x: &'a [f64],
+    kh: &'a [Vec<f64>],
+    wt: &'a [Vec<f64>],
+    k: usize,
+    scale: f64,
+    q_add: Option<&'a [f64]>,
+}
+
 /// The n̄ from which one Taylor order runs its block rows in parallel (below, the pool's
 /// overhead is comparable with the order's work).
 pub const PARALLEL_MIN_N: usize = 64;
@@ -134,6 +145,8 @@ pub struct Sweep {
     pub residual: f64,
     /// Taylor orders used, summed over the steps (a cost measure).
     pub orders: usize,
+    /// The column ranges of K where it may be nonzero (the weighted plants'), increasing.
+    cols: Vec<(usize, usize)>,
 }
 
 /// Work space of one sweep.
@@ -297,14 +310,14 @@ impl Structure {
         for l in 0..self.m {
             let bt = &self.bt[l * n..(l + 1) * n];
             let wl = &mut w[l * n..(l + 1) * n];
-            mat_vec_acc(blk, na, nb, &bt[rb..rb + nb], &mut wl[ra..ra + na]);
+            mat_vec_acc::<0>(blk, na, nb, &bt[rb..rb + nb], &mut wl[ra..ra + na]);
             if a != b {
                 mat_t_vec_acc(blk, na, nb, &bt[ra..ra + na], &mut wl[rb..rb + nb]);
             }
         }
         if let Some((d0, d1, p0, p1)) = pd {
-            mat_vec_acc(blk, na, nb, &d0[rb..rb + nb], &mut p0[ra..ra + na]);
-            mat_vec_acc(blk, na, nb, &d1[rb..rb + nb], &mut p1[ra..ra + na]);
+            mat_vec_acc::<0>(blk, na, nb, &d0[rb..rb + nb], &mut p0[ra..ra + na]);
+            mat_vec_acc::<0>(blk, na, nb, &d1[rb..rb + nb], &mut p1[ra..ra + na]);
             if a != b {
                 mat_t_vec_acc(blk, na, nb, &d0[ra..ra + na], &mut p0[rb..rb + nb]);
                 mat_t_vec_acc(blk, na, nb, &d1[ra..ra + na], &mut p1[rb..rb + nb]);
@@ -342,6 +355,10 @@ impl Structure {
     /// (`kh[i] = Ŵ_i' = K_i`, `wt[i] = W_i'`, m×n̄ each), where `add` is `blkdiag(λ_a Q_a)` when
     /// given; fused with `w_next = (nxt B)'` (and its d products) and the accumulations
     /// `acc_i += coef_i · nxt`. Returns max |nxt_ij|.
+    ///
+    /// One recursion ([`Self::order_rows`]) for every layout: compiled for a common plant size
+    /// `K` (unrolled, wider vectors for the K-wide rows) when all plants have one of the sizes
+    /// below, for any sizes otherwise (`K = 0`).
     #[allow(clippy::too_many_arguments)]
     fn order(
         &self,
@@ -353,115 +370,52 @@ impl Structure {
         scale: f64,
         q_add: Option<&[f64]>,
         w_next: &mut [f64],
-        mut pd: DProducts<'_>,
+        pd: DProducts<'_>,
         accs: &mut [(f64, &mut [f64])],
     ) -> f64 {
-        w_next.iter_mut().for_each(|v| *v = 0.0);
-        if let Some((_, _, p0, p1)) = pd.as_mut() {
-            p0.iter_mut().for_each(|v| *v = 0.0);
-            p1.iter_mut().for_each(|v| *v = 0.0);
+        let op = OrderArgs {
+            x,
+            kh,
+            wt,
+            k,
+            scale,
+            q_add,
+        };
+        macro_rules! fixed {
+            ($($kk:literal),*) => {
+                match self.uniform_size() {
+                    $( Some($kk) => self.order_split::<$kk>(&op, nxt, w_next, pd, accs), )*
+                    _ => self.order_split::<0>(&op, nxt, w_next, pd, accs),
+                }
+            };
         }
-        // All blocks of one small size: the fixed-size kernel (unrolled, no bounds checks).
-        if let Some(k0) = self.uniform_size() {
-            macro_rules! fixed {
-                ($($kk:literal),*) => {
-                    match k0 {
-                        $( $kk => return self.order_split::<$kk>(x, nxt, kh, wt, k, scale, q_add, w_next, pd, accs), )*
-                        _ => {}
-                    }
-                };
-            }
-            fixed!(1, 2, 3, 4, 5, 6, 8);
-        }
-        let (np, n, m) = (self.np, self.n, self.m);
-        let mut amax = 0.0f64;
-        for a in 0..np {
-            let (na, ra) = (self.sizes[a], self.xoff[a]);
-            for b in a..np {
-                let (nb, rb) = (self.sizes[b], self.xoff[b]);
-                let o = self.boff[a * np + b];
-                let len = na * nb;
-                let out = &mut nxt[o..o + len];
-                block_lin(&x[o..o + len], &self.a[a], &self.a[b], na, nb, out);
-                for i in 0..=k {
-                    for l in 0..m {
-                        let u = &kh[i][l * n + ra..l * n + ra + na];
-                        let v = &wt[k - i][l * n + rb..l * n + rb + nb];
-                        rank1_sub(out, u, v);
-                    }
-                }
-                if a == b {
-                    if let Some(lam) = q_add {
-                        for (e, q) in out.iter_mut().zip(&self.q[a]) {
-                            *e += lam[a] * q;
-                        }
-                    }
-                    // Keep the diagonal blocks exactly symmetric.
-                    for i in 0..na {
-                        for j in i + 1..na {
-                            let v = 0.5 * (out[i * na + j] + out[j * na + i]);
-                            out[i * na + j] = v;
-                            out[j * na + i] = v;
-                        }
-                    }
-                }
-                for e in out.iter_mut() {
-                    *e *= scale;
-                    amax = amax.max(e.abs());
-                }
-                let out = &nxt[o..o + len];
-                for (coef, acc) in accs.iter_mut() {
-                    for (av, ov) in acc[o..o + len].iter_mut().zip(out) {
-                        *av += *coef * ov;
-                    }
-                }
-                self.block_products(
-                    a,
-                    b,
-                    out,
-                    w_next,
-                    pd.as_mut()
-                        .map(|(d0, d1, p0, p1)| (*d0, *d1, &mut **p0, &mut **p1)),
-                );
-            }
-        }
-        amax
+        fixed!(1, 2, 3, 4, 5, 6, 8)
     }
 
-    /// [`Self::order_fixed`] over all block rows: serial for small systems; from
-    /// [`PARALLEL_MIN_N`] on, the rows in chunks of about equal work on rayon's pool, each chunk
-    /// with its own partial `w_next` and d products, summed in chunk order afterwards (so the
-    /// result does not depend on the scheduling).
-    #[allow(clippy::too_many_arguments)]
+    /// [`Self::order_rows`] over all block rows: serial for small systems (and for plants of
+    /// unequal sizes, `K = 0`); from [`PARALLEL_MIN_N`] on, the rows in chunks of about equal
+    /// work on rayon's pool, each chunk with its own partial `w_next` and d products, summed in
+    /// chunk order afterwards (so the result does not depend on the scheduling).
     fn order_split<const K: usize>(
         &self,
-        x: &[f64],
+        op: &OrderArgs<'_>,
         nxt: &mut [f64],
-        kh: &[Vec<f64>],
-        wt: &[Vec<f64>],
-        k: usize,
-        scale: f64,
-        q_add: Option<&[f64]>,
         w_next: &mut [f64],
         mut pd: DProducts<'_>,
         accs: &mut [(f64, &mut [f64])],
     ) -> f64 {
         let np = self.np;
         let threads = rayon::current_num_threads();
-        if self.n < PARALLEL_MIN_N || threads < 2 {
-            return self.order_fixed::<K>(
-                ((0, np), 0),
-                x,
-                nxt,
-                kh,
-                wt,
-                k,
-                scale,
-                q_add,
-                w_next,
-                pd,
-                accs,
-            );
+        let zero = |w: &mut [f64], pd: &mut DProducts<'_>| {
+            w.iter_mut().for_each(|v| *v = 0.0);
+            if let Some((_, _, p0, p1)) = pd.as_mut() {
+                p0.iter_mut().for_each(|v| *v = 0.0);
+                p1.iter_mut().for_each(|v| *v = 0.0);
+            }
+        };
+        if K == 0 || self.n < PARALLEL_MIN_N || threads < 2 {
+            zero(w_next, &mut pd);
+            return self.order_rows::<K>((0, np), 0, op, nxt, w_next, pd, accs);
         }
         // Row a holds np − a blocks: cut where the running count passes each chunk's share.
         let chunks = (2 * threads).min(np);
@@ -519,15 +473,11 @@ impl Structure {
                     (vec![], vec![])
                 };
                 let pdi = d.map(|(d0, d1)| (d0, d1, &mut p0[..], &mut p1[..]));
-                let amax = self.order_fixed::<K>(
-                    ((cuts[i], cuts[i + 1]), starts[i]),
-                    x,
+                let amax = self.order_rows::<K>(
+                    (cuts[i], cuts[i + 1]),
+                    starts[i],
+                    op,
                     nxt_i,
-                    kh,
-                    wt,
-                    k,
-                    scale,
-                    q_add,
                     &mut w,
                     pdi,
                     &mut acc_i,
@@ -535,11 +485,7 @@ impl Structure {
                 (amax, w, p0, p1)
             })
             .collect();
-        w_next.iter_mut().for_each(|v| *v = 0.0);
-        if let Some((_, _, p0, p1)) = pd.as_mut() {
-            p0.iter_mut().for_each(|v| *v = 0.0);
-            p1.iter_mut().for_each(|v| *v = 0.0);
-        }
+        zero(w_next, &mut pd);
         let mut amax = 0.0f64;
         for (a, w, q0, q1) in results {
             amax = amax.max(a);
@@ -558,212 +504,189 @@ impl Structure {
         self.sizes.iter().all(|&s| s == k).then_some(k)
     }
 
-    /// [`Self::order`] for plants all of size `K`: the same code compiled for AVX2 where the CPU
-    /// has it (wider vectors for the K-wide rows; no FMA contraction, so the same rounding).
+    /// The block rows `rows` of [`Self::order`] (`nxt`, `accs` start at packed offset `base`;
+    /// `w_next` and the d products are accumulated into, not cleared), compiled for AVX2 where
+    /// the CPU has it (no FMA contraction, so the same rounding).
     #[allow(clippy::too_many_arguments)]
-    fn order_fixed<const K: usize>(
+    fn order_rows<const K: usize>(
         &self,
-        part: ((usize, usize), usize),
-        x: &[f64],
+        rows: (usize, usize),
+        base: usize,
+        op: &OrderArgs<'_>,
         nxt: &mut [f64],
-        kh: &[Vec<f64>],
-        wt: &[Vec<f64>],
-        k: usize,
-        scale: f64,
-        q_add: Option<&[f64]>,
         w_next: &mut [f64],
         pd: DProducts<'_>,
         accs: &mut [(f64, &mut [f64])],
     ) -> f64 {
         // The closure is inlined into pulp's target-feature entry points.
-        struct Op<'s, 'a, 'b, const K: usize> {
+        struct Op<'s, 'a, 'b, 'c, const K: usize> {
             st: &'s Structure,
-            part: ((usize, usize), usize),
-            x: &'a [f64],
+            rows: (usize, usize),
+            base: usize,
+            op: &'a OrderArgs<'c>,
             nxt: &'a mut [f64],
-            kh: &'a [Vec<f64>],
-            wt: &'a [Vec<f64>],
-            k: usize,
-            scale: f64,
-            q_add: Option<&'a [f64]>,
             w_next: &'a mut [f64],
             pd: DProducts<'a>,
             accs: &'a mut [(f64, &'b mut [f64])],
         }
-        impl<const K: usize> pulp::WithSimd for Op<'_, '_, '_, K> {
+        impl<const K: usize> pulp::WithSimd for Op<'_, '_, '_, '_, K> {
             type Output = f64;
             #[inline(always)]
-            fn with_simd<S: pulp::Simd>(self, _: S) -> f64 {
-                self.st.order_fixed_body::<K>(
-                    self.part,
-                    self.x,
+            fn with_simd<S: pulp::Simd>(self, simd: S) -> f64 {
+                self.st.order_body::<K, S>(
+                    simd,
+                    self.rows,
+                    self.base,
+                    self.op,
                     self.nxt,
-                    self.kh,
-                    self.wt,
-                    self.k,
-                    self.scale,
-                    self.q_add,
                     self.w_next,
                     self.pd,
                     self.accs,
                 )
             }
         }
-        pulp::Arch::new().dispatch(Op::<K> {
+        let op = Op::<K> {
             st: self,
-            part,
-            x,
+            rows,
+            base,
+            op,
             nxt,
+            w_next,
+            pd,
+            accs,
+        };
+        // Rows of 4 are one AVX2 vector (AVX-512's are 8 wide).
+        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+        if K == 4 {
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                return pulp::Simd::vectorize(v3, op);
+            }
+        }
+        pulp::Arch::new().dispatch(op)
+    }
+
+    /// The recursion of [`Self::order`] on the block rows `rows`, for plants all of size `K`
+    /// (`K > 0`: the sizes are constants, the block accumulates in registers) or of any sizes
+    /// (`K = 0`).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn order_body<const K: usize, S: pulp::Simd>(
+        &self,
+        simd: S,
+        rows: (usize, usize),
+        base: usize,
+        op: &OrderArgs<'_>,
+        nxt: &mut [f64],
+        w_next: &mut [f64],
+        mut pd: DProducts<'_>,
+        accs: &mut [(f64, &mut [f64])],
+    ) -> f64 {
+        let OrderArgs {
+            x,
             kh,
             wt,
             k,
             scale,
             q_add,
-            w_next,
-            pd,
-            accs,
-        })
-    }
-
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn order_fixed_body<const K: usize>(
-        &self,
-        (rows, base): ((usize, usize), usize),
-        x: &[f64],
-        nxt: &mut [f64],
-        kh: &[Vec<f64>],
-        wt: &[Vec<f64>],
-        k: usize,
-        scale: f64,
-        q_add: Option<&[f64]>,
-        w_next: &mut [f64],
-        mut pd: DProducts<'_>,
-        accs: &mut [(f64, &mut [f64])],
-    ) -> f64 {
+        } = *op;
         let (np, n, m) = (self.np, self.n, self.m);
+        let size = |a: usize| if K > 0 { K } else { self.sizes[a] };
+        let off = |a: usize| if K > 0 { a * K } else { self.xoff[a] };
+        // The block being formed: on the stack for a fixed size, in place otherwise.
+        let mut local = [0.0f64; 64];
         let mut amax = 0.0f64;
-        let arr = |v: &[f64]| -> [f64; K] { v.try_into().expect("block shape") };
         for a in rows.0..rows.1 {
-            let ra = a * K;
-            let aa: &[[f64; K]; K] = self.a[a]
-                .as_chunks::<K>()
-                .0
-                .try_into()
-                .expect("block shape");
+            let (na, ra) = (size(a), off(a));
             for b in a..np {
-                let rb = b * K;
-                let ab: &[[f64; K]; K] = self.a[b]
-                    .as_chunks::<K>()
-                    .0
-                    .try_into()
-                    .expect("block shape");
+                let (nb, rb) = (size(b), off(b));
                 let o = self.boff[a * np + b];
-                let xb: &[[f64; K]; K] = x[o..o + K * K]
-                    .as_chunks::<K>()
-                    .0
-                    .try_into()
-                    .expect("block shape");
-                let mut acc = [[0.0f64; K]; K];
-                for i in 0..K {
-                    for l in 0..K {
-                        let (xil, ail) = (xb[i][l], aa[l][i]);
-                        for j in 0..K {
-                            acc[i][j] += xil * ab[l][j] + ail * xb[l][j];
+                let len = na * nb;
+                let out = &mut nxt[o - base..o - base + len];
+                {
+                    let acc: &mut [f64] = if K > 0 { &mut local[..K * K] } else { out };
+                    block_lin(&x[o..o + len], &self.a[a], &self.a[b], na, nb, acc);
+                    if K > 0 && K == S::F64_LANES {
+                        // A row is one vector: the same products and differences, entry by
+                        // entry, as `rank1_sub`.
+                        use pulp::bytemuck::{bytes_of, cast_slice, cast_slice_mut};
+                        let load = |v: &[f64]| -> S::f64s {
+                            pulp::bytemuck::pod_read_unaligned(cast_slice(&v[..K]))
+                        };
+                        let mut rws = [simd.splat_f64s(0.0); K];
+                        for (r, row) in rws.iter_mut().enumerate() {
+                            *row = load(&acc[r * K..]);
                         }
-                    }
-                }
-                for i in 0..=k {
-                    for l in 0..m {
-                        let u = arr(&kh[i][l * n + ra..l * n + ra + K]);
-                        let v = arr(&wt[k - i][l * n + rb..l * n + rb + K]);
-                        for r in 0..K {
-                            for c in 0..K {
-                                acc[r][c] -= u[r] * v[c];
+                        for i in 0..=k {
+                            for l in 0..m {
+                                let u = &kh[i][l * n + ra..l * n + ra + K];
+                                let v = load(&wt[k - i][l * n + rb..]);
+                                for r in 0..K {
+                                    let p = simd.mul_f64s(simd.splat_f64s(u[r]), v);
+                                    rws[r] = simd.sub_f64s(rws[r], p);
+                                }
+                            }
+                        }
+                        for (r, row) in rws.iter().enumerate() {
+                            cast_slice_mut::<f64, u8>(&mut acc[r * K..(r + 1) * K])
+                                .copy_from_slice(bytes_of(row));
+                        }
+                    } else {
+                        for i in 0..=k {
+                            for l in 0..m {
+                                let u = &kh[i][l * n + ra..l * n + ra + na];
+                                let v = &wt[k - i][l * n + rb..l * n + rb + nb];
+                                rank1_sub(acc, u, v);
                             }
                         }
                     }
-                }
-                if a == b {
-                    if let Some(lam) = q_add {
-                        let qa: &[[f64; K]; K] = self.q[a]
-                            .as_chunks::<K>()
-                            .0
-                            .try_into()
-                            .expect("block shape");
-                        for r in 0..K {
-                            for c in 0..K {
-                                acc[r][c] += lam[a] * qa[r][c];
+                    if a == b {
+                        if let Some(lam) = q_add {
+                            for (e, q) in acc.iter_mut().zip(&self.q[a][..len]) {
+                                *e += lam[a] * q;
+                            }
+                        }
+                        // Keep the diagonal blocks exactly symmetric.
+                        for i in 0..na {
+                            for j in i + 1..na {
+                                let v = 0.5 * (acc[i * na + j] + acc[j * na + i]);
+                                acc[i * na + j] = v;
+                                acc[j * na + i] = v;
                             }
                         }
                     }
-                    for r in 0..K {
-                        for c in r + 1..K {
-                            let v = 0.5 * (acc[r][c] + acc[c][r]);
-                            acc[r][c] = v;
-                            acc[c][r] = v;
-                        }
+                    // Four running maxima, not one chain of len dependent ones: the same max
+                    // (exact in any order; f64::max skips NaN in any order too).
+                    let mut mx = [0.0f64; 4];
+                    for (i, e) in acc.iter_mut().enumerate() {
+                        *e *= scale;
+                        mx[i % 4] = mx[i % 4].max(e.abs());
                     }
+                    amax = amax.max(mx[0].max(mx[1]).max(mx[2].max(mx[3])));
                 }
-                for r in 0..K {
-                    for c in 0..K {
-                        acc[r][c] *= scale;
-                        amax = amax.max(acc[r][c].abs());
-                    }
-                }
-                let out: &mut [[f64; K]; K] = nxt[o - base..o - base + K * K]
-                    .as_chunks_mut::<K>()
-                    .0
-                    .try_into()
-                    .expect("block shape");
-                *out = acc;
+                let blk: &[f64] = if K > 0 {
+                    nxt[o - base..o - base + len].copy_from_slice(&local[..K * K]);
+                    &local[..K * K]
+                } else {
+                    &nxt[o - base..o - base + len]
+                };
                 for (coef, accv) in accs.iter_mut() {
-                    let av: &mut [[f64; K]; K] = accv[o - base..o - base + K * K]
-                        .as_chunks_mut::<K>()
-                        .0
-                        .try_into()
-                        .expect("block shape");
-                    for r in 0..K {
-                        for c in 0..K {
-                            av[r][c] += *coef * acc[r][c];
-                        }
+                    for (av, ov) in accv[o - base..o - base + len].iter_mut().zip(blk) {
+                        *av += *coef * ov;
                     }
                 }
                 for l in 0..m {
                     let bt = &self.bt[l * n..(l + 1) * n];
-                    let (bta, btb) = (arr(&bt[ra..ra + K]), arr(&bt[rb..rb + K]));
                     let wl = &mut w_next[l * n..(l + 1) * n];
-                    let mut wa = arr(&wl[ra..ra + K]);
-                    for r in 0..K {
-                        for c in 0..K {
-                            wa[r] += acc[r][c] * btb[c];
-                        }
-                    }
-                    wl[ra..ra + K].copy_from_slice(&wa);
+                    mat_vec_acc::<K>(blk, na, nb, &bt[rb..rb + nb], &mut wl[ra..ra + na]);
                     if a != b {
-                        let mut wb = arr(&wl[rb..rb + K]);
-                        for r in 0..K {
-                            for c in 0..K {
-                                wb[c] += acc[r][c] * bta[r];
-                            }
-                        }
-                        wl[rb..rb + K].copy_from_slice(&wb);
+                        mat_t_vec_acc(blk, na, nb, &bt[ra..ra + na], &mut wl[rb..rb + nb]);
                     }
                 }
                 if let Some((d0, d1, p0, p1)) = pd.as_mut() {
                     for (dv, pv) in [(&d0[..], &mut p0[..]), (&d1[..], &mut p1[..])] {
-                        let (da, db) = (arr(&dv[ra..ra + K]), arr(&dv[rb..rb + K]));
-                        for r in 0..K {
-                            for c in 0..K {
-                                pv[ra + r] += acc[r][c] * db[c];
-                            }
-                        }
+                        mat_vec_acc::<K>(blk, na, nb, &dv[rb..rb + nb], &mut pv[ra..ra + na]);
                         if a != b {
-                            for r in 0..K {
-                                for c in 0..K {
-                                    pv[rb + c] += acc[r][c] * da[r];
-                                }
-                            }
+                            mat_t_vec_acc(blk, na, nb, &dv[ra..ra + na], &mut pv[rb..rb + nb]);
                         }
                     }
                 }
@@ -865,7 +788,82 @@ impl Structure {
 
     /// The backward sweep over the panels `t` (boundaries, increasing) at weights λ, with the
     /// known input `d` at the panel boundaries. `defect`: also compute the residual.
+    ///
+    /// Plants of zero weight are left out: with `Q` and `G` zero on their rows and columns, and
+    /// `A` block diagonal, Π and π are exactly zero there (the subspace of matrices supported on
+    /// the weighted blocks is invariant under the Riccati flow), so the sweep of the weighted
+    /// plants alone gives the same gains, with zero columns for the others — and its cost goes
+    /// with the square of the support, not of N.
     pub fn solve(&self, lam: &[f64], t: &[f64], d: &GridInput, defect: bool) -> Result<Sweep> {
+        let keep: Vec<usize> = (0..self.np).filter(|&a| lam[a] != 0.0).collect();
+        if !keep.is_empty() && keep.len() < self.np {
+            let sub = self.restrict(&keep);
+            let lam_s: Vec<f64> = keep.iter().map(|&a| lam[a]).collect();
+            let rows = |v: &DVector<f64>| {
+                DVector::from_iterator(
+                    sub.n,
+                    keep.iter().flat_map(|&a| {
+                        v.as_slice()[self.xoff[a]..self.xoff[a] + self.sizes[a]]
+                            .iter()
+                            .cloned()
+                    }),
+                )
+            };
+            let d_s = match d {
+                GridInput::Zero => GridInput::Zero,
+                GridInput::Constant(v) => GridInput::Constant(rows(v)),
+                GridInput::Nodes(v) => GridInput::Nodes(v.iter().map(rows).collect()),
+            };
+            let sw = sub.solve_all(&lam_s, t, &d_s, defect)?;
+            return Ok(sw.expand(self, &sub, &keep));
+        }
+        self.solve_all(lam, t, d, defect)
+    }
+
+    /// The structure of the plants `keep` (increasing) alone.
+    fn restrict(&self, keep: &[usize]) -> Structure {
+        let np = keep.len();
+        let sizes: Vec<usize> = keep.iter().map(|&a| self.sizes[a]).collect();
+        let mut xoff = Vec::with_capacity(np);
+        let mut n = 0;
+        for s in &sizes {
+            xoff.push(n);
+            n += s;
+        }
+        let mut boff = vec![usize::MAX; np * np];
+        let mut len = 0;
+        for a in 0..np {
+            for b in a..np {
+                boff[a * np + b] = len;
+                len += sizes[a] * sizes[b];
+            }
+        }
+        let mut bt = Vec::with_capacity(self.m * n);
+        for l in 0..self.m {
+            for &a in keep {
+                let r = l * self.n + self.xoff[a];
+                bt.extend_from_slice(&self.bt[r..r + self.sizes[a]]);
+            }
+        }
+        let pick = |v: &[Vec<f64>]| keep.iter().map(|&a| v[a].clone()).collect();
+        Structure {
+            np,
+            sizes,
+            xoff,
+            boff,
+            len,
+            n,
+            m: self.m,
+            a: pick(&self.a),
+            bt,
+            rinv: self.rinv.clone(),
+            q: pick(&self.q),
+            g: pick(&self.g),
+        }
+    }
+
+    /// [`Self::solve`] over every plant.
+    fn solve_all(&self, lam: &[f64], t: &[f64], d: &GridInput, defect: bool) -> Result<Sweep> {
         let (n, np) = (self.n, self.np);
         let mut wk = self.work();
         // Π(0) = blkdiag(λ_a G_a).
@@ -949,6 +947,7 @@ impl Structure {
             m: self.m,
             residual,
             orders,
+            cols: vec![(0, n)],
         })
     }
 
@@ -1158,6 +1157,41 @@ impl Structure {
 }
 
 impl Sweep {
+    /// The sweep `self` of the plants `keep` of `full` (the structure `sub`) as a sweep of all
+    /// plants: the gains of the others are zero.
+    fn expand(self, full: &Structure, sub: &Structure, keep: &[usize]) -> Sweep {
+        let (n, ns, m) = (full.n, sub.n, full.m);
+        let segs = self
+            .segs
+            .into_iter()
+            .map(|s| {
+                let mut kw = vec![0.0; (s.order + 1) * n * m];
+                for j in 0..=s.order {
+                    for l in 0..m {
+                        for (i, &a) in keep.iter().enumerate() {
+                            let src = (j * m + l) * ns + sub.xoff[i];
+                            let dst = (j * m + l) * n + full.xoff[a];
+                            kw[dst..dst + full.sizes[a]]
+                                .copy_from_slice(&s.kw[src..src + full.sizes[a]]);
+                        }
+                    }
+                }
+                Segment { kw, ..s }
+            })
+            .collect();
+        Sweep {
+            segs,
+            n,
+            m,
+            residual: self.residual,
+            orders: self.orders,
+            cols: keep
+                .iter()
+                .map(|&a| (full.xoff[a], full.xoff[a] + full.sizes[a]))
+                .collect(),
+        }
+    }
+
     fn seg_at(&self, t: f64) -> &Segment {
         // Segments are in increasing t; the first whose end is ≥ t.
         let i = self.segs.partition_point(|s| s.t_end < t);
@@ -1287,8 +1321,12 @@ impl Sweep {
                         let f = sign * binom[k][jj] * s.h.powi((k - jj) as i32);
                         let src = &s.kw[k * n * m..(k + 1) * n * m];
                         let dst = &mut kh[jj * n * m..(jj + 1) * n * m];
-                        for e in 0..n * m {
-                            dst[e] += f * src[e];
+                        for l in 0..m {
+                            for &(c0, c1) in &self.cols {
+                                for e in l * n + c0..l * n + c1 {
+                                    dst[e] += f * src[e];
+                                }
+                            }
                         }
                         for l in 0..m {
                             vh[jj * m + l] += f * s.kv[k * m + l];
@@ -1299,6 +1337,7 @@ impl Sweep {
                 let mut samples = vec![];
                 let xend = advance(
                     st,
+                    &self.cols,
                     &x,
                     &kh,
                     &vh,
@@ -1339,6 +1378,7 @@ impl Sweep {
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn advance(
     st: &Structure,
+    cols: &[(usize, usize)],
     x0: &[f64],
     kh: &[f64],
     vh: &[f64],
@@ -1367,9 +1407,12 @@ fn advance(
         for i in 0..=j.min(kmax) {
             let ki = &kh[i * n * m..(i + 1) * n * m];
             let xv = &xc[j - i];
-            for r in 0..n {
-                for l in 0..m {
-                    uj[l] -= ki[l * n + r] * xv[r];
+            // Only the weighted plants' columns of K are nonzero.
+            for &(c0, c1) in cols {
+                for r in c0..c1 {
+                    for l in 0..m {
+                        uj[l] -= ki[l * n + r] * xv[r];
+                    }
                 }
             }
         }
@@ -1418,7 +1461,21 @@ fn advance(
         let hh = 0.5 * h;
         let (p1, p2): (Vec<(usize, f64)>, Vec<(usize, f64)>) =
             pts.iter().partition(|(_, s)| *s < hh);
-        let xm = advance(st, x0, kh, vh, kmax, d0, d1, hh, &p1, binom, out, depth + 1)?;
+        let xm = advance(
+            st,
+            cols,
+            x0,
+            kh,
+            vh,
+            kmax,
+            d0,
+            d1,
+            hh,
+            &p1,
+            binom,
+            out,
+            depth + 1,
+        )?;
         let mut kh2 = vec![0.0; kh.len()];
         let mut vh2 = vec![0.0; vh.len()];
         for jj in 0..=kmax {
@@ -1436,6 +1493,7 @@ fn advance(
         let p2: Vec<(usize, f64)> = p2.into_iter().map(|(i, s)| (i, s - hh)).collect();
         return advance(
             st,
+            cols,
             &xm,
             &kh2,
             &vh2,
@@ -1466,8 +1524,10 @@ fn advance(
             let kj = &kh[j * n * m..(j + 1) * n * m];
             for l in 0..m {
                 let mut acc = vh[j * m + l];
-                for r in 0..n {
-                    acc += kj[l * n + r] * xv[r];
+                for &(c0, c1) in cols {
+                    for r in c0..c1 {
+                        acc += kj[l * n + r] * xv[r];
+                    }
                 }
                 uv[l] = uv[l] * s - acc;
             }
@@ -1481,16 +1541,28 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// `y += X v` for a row-major na×nb block X.
-#[inline]
-fn mat_vec_acc(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
-    for i in 0..na {
-        y[i] += dot(&x[i * nb..(i + 1) * nb], v);
+/// `y += X v` for a row-major na×nb block X: each row's dot product added to y (`K = 0`), or
+/// accumulated into y term by term (`K × K` blocks, the fixed-size kernel's order).
+#[inline(always)]
+fn mat_vec_acc<const K: usize>(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
+    if K > 0 {
+        let x: &[[f64; K]; K] = x.as_chunks::<K>().0.try_into().expect("block shape");
+        let v: &[f64; K] = v.try_into().expect("block shape");
+        let y: &mut [f64; K] = y.try_into().expect("block shape");
+        for r in 0..K {
+            for c in 0..K {
+                y[r] += x[r][c] * v[c];
+            }
+        }
+    } else {
+        for i in 0..na {
+            y[i] += dot(&x[i * nb..(i + 1) * nb], v);
+        }
     }
 }
 
 /// `y += X' v` for a row-major na×nb block X.
-#[inline]
+#[inline(always)]
 fn mat_t_vec_acc(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
     for i in 0..na {
         let vi = v[i];
@@ -1501,7 +1573,7 @@ fn mat_t_vec_acc(x: &[f64], na: usize, nb: usize, v: &[f64], y: &mut [f64]) {
 }
 
 /// `out −= u v'` (row-major |u|×|v|).
-#[inline]
+#[inline(always)]
 fn rank1_sub(out: &mut [f64], u: &[f64], v: &[f64]) {
     let nb = v.len();
     for (i, &ui) in u.iter().enumerate() {
@@ -1512,7 +1584,7 @@ fn rank1_sub(out: &mut [f64], u: &[f64], v: &[f64]) {
 }
 
 /// `out = X A_b + A_a' X` for a row-major na×nb block X, specialised for equal small sizes.
-#[inline]
+#[inline(always)]
 fn block_lin(x: &[f64], aa: &[f64], ab: &[f64], na: usize, nb: usize, out: &mut [f64]) {
     macro_rules! fixed {
         ($($k:literal),*) => {
@@ -1561,6 +1633,70 @@ mod tests {
     use crate::minmax::{minmax_lq_with, MinMaxOptions, RiccatiMethod};
     use crate::testing::random_system;
     use nalgebra::DVector;
+
+    /// A sweep at weights with zeros leaves those plants out: the same gains as the sweep of
+    /// every plant (whose blocks of the unweighted plants stay exactly zero), bit for bit.
+    #[test]
+    fn zero_weights_leave_their_plants_out() {
+        let (sys, _) = random_system(3, 8, 4, 2, 1, None, -0.5);
+        let st = super::Structure::new(&sys);
+        let t = super::Structure::uniform_panels(2.0, 60);
+        let d = crate::riccati::GridInput::Constant(DVector::from_fn(sys.n(), |i, _| {
+            0.1 * (i % 3) as f64 - 0.1
+        }));
+        let mut lam = vec![0.0; 8];
+        (lam[1], lam[4], lam[5]) = (0.5, 0.3, 0.2);
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let (part, all) = one.install(|| {
+            (
+                st.solve(&lam, &t, &d, true).unwrap(),
+                st.solve_all(&lam, &t, &d, true).unwrap(),
+            )
+        });
+        assert_eq!(part.cols, vec![(4, 8), (16, 20), (20, 24)]);
+        assert_eq!(part.orders, all.orders);
+        assert_eq!(part.residual, all.residual);
+        let (a, b) = (part.gain_table(2.0, 200), all.gain_table(2.0, 200));
+        assert!(a.values.iter().any(|v| *v != 0.0));
+        assert_eq!(a.values, b.values);
+        assert_eq!(a.slopes, b.slopes);
+        let x0 = DVector::from_fn(sys.n(), |i, _| 0.3 - 0.05 * i as f64);
+        let (ma, mb) = (
+            part.motion(&st, &x0, &t, &d).unwrap(),
+            all.motion(&st, &x0, &t, &d).unwrap(),
+        );
+        assert_eq!(ma.x, mb.x);
+        assert_eq!(ma.u, mb.u);
+    }
+
+    /// The structured design's weights are zero or at least WEIGHT_FLOOR (the master's
+    /// interior point leaves ~1e-13 on the inactive plants, which the sweep sets to zero).
+    #[test]
+    fn inactive_weights_are_zero() {
+        let (sys, _) = random_system(1, 8, 4, 2, 1, None, -0.5);
+        let x0 = DVector::from_fn(sys.n(), |i, _| ((i * 7) % 5) as f64 * 0.2 - 0.4);
+        let des = minmax_lq_with(
+            &sys,
+            &x0,
+            2.0,
+            &MinMaxOptions::default(),
+            RiccatiMethod::Structured,
+        )
+        .unwrap();
+        let support = des.weights.iter().filter(|w| **w > 0.0).count();
+        assert!((2..8).contains(&support), "{:?}", des.weights);
+        for w in &des.weights {
+            assert!(
+                *w == 0.0 || *w >= crate::minmax::WEIGHT_FLOOR,
+                "{:?}",
+                des.weights
+            );
+        }
+        assert!(des.gap <= 1e-9 * des.value.abs().max(1.0));
+    }
 
     /// The block rows split over the pool (n̄ ≥ PARALLEL_MIN_N) give the serial sweep's design:
     /// only the summation order of the `W B` and d products differs.
