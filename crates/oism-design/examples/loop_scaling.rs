@@ -8,24 +8,9 @@ use oism_design::testing::random_system;
 use oism_design::{minmax_lq, simulate, Bound, ControllerSpec, Gamma, MinMaxOptions};
 use std::time::Instant;
 
-/// CPU seconds of this process, all threads (Linux `/proc/self/stat`; NaN elsewhere): with
-/// the wall times, how much of the machine a phase got on a shared host.
-fn cpu_seconds() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
-        return f64::NAN;
-    };
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok());
-    match (ticks(11), ticks(12)) {
-        (Some(u), Some(s)) => (u + s) / 100.0, // USER_HZ = 100 on Linux
-        _ => f64::NAN,
-    }
-}
+#[path = "common/cpu.rs"]
+mod cpu;
+use cpu::cpu_seconds;
 
 fn main() {
     let mut args = std::env::args().skip(1);
