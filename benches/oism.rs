@@ -3,6 +3,8 @@
 //! - `baseline/*`: machine calibration in the same run — 600 multiply-adds (the loop's arithmetic
 //!   on docs/method.md §6) as an axpy and as dot products, and one 256×256 dense product.
 //! - `loop/step_paper`: one closed-loop sample on docs/method.md §6 (controller step + exact plant + γ).
+//! - `loop/controller_step_paper`: the bare `Controller::step` of the same loop, fed outputs
+//!   recorded beforehand from one closed-loop horizon (cycled; the State restarts at the wrap).
 //! - `loop/simulate_paper_T5_dt1e-5`: `simulate` over T = 5 at dt = 1e-5 (500 001 samples,
 //!   recording every 100th).
 //! - `design/paper_minmax_1e-9`: the min-max design of docs/method.md §6 to a certified 1e-9 gap, and the
@@ -108,6 +110,50 @@ impl<'a> ClosedLoop<'a> {
     }
 }
 
+/// The controller's step alone, on the outputs of one recorded closed-loop horizon (a
+/// realistic trajectory: the State restarts with the recording, so that each y meets the
+/// state it was produced with).
+struct BareStep<'a> {
+    ctrl: &'a Controller,
+    ys: Vec<f64>,
+    st: State,
+    u: Vec<f64>,
+    k: usize,
+}
+
+impl<'a> BareStep<'a> {
+    fn record(ctrl: &'a Controller, x0: &[f64]) -> Self {
+        let mut cl = ClosedLoop::new(ctrl, x0);
+        let (p, len) = (ctrl.p(), cl.reset);
+        let mut ys = Vec::with_capacity(p * len);
+        for _ in 0..len {
+            cl.sim.output(&mut cl.y);
+            ys.extend_from_slice(&cl.y);
+            cl.step();
+        }
+        let st = State::new(ctrl, &ys[..p], None).unwrap();
+        BareStep {
+            ctrl,
+            ys,
+            st,
+            u: vec![0.0; ctrl.m()],
+            k: 0,
+        }
+    }
+    #[inline]
+    fn step(&mut self) {
+        let p = self.ctrl.p();
+        if self.k * p == self.ys.len() {
+            self.st = State::new(self.ctrl, &self.ys[..p], None).unwrap();
+            self.k = 0;
+        }
+        let y = &self.ys[self.k * p..(self.k + 1) * p];
+        self.ctrl.step(&mut self.st, self.k, y, &mut self.u).unwrap();
+        black_box(&self.u);
+        self.k += 1;
+    }
+}
+
 fn baseline(c: &mut Criterion) {
     if skip("baseline") {
         return;
@@ -159,6 +205,8 @@ fn paper(c: &mut Criterion) {
         let ctrl = controller(&des, 1e-5);
         let mut cl = ClosedLoop::new(&ctrl, x0.as_slice());
         g.bench_function("step_paper", |b| b.iter(|| cl.step()));
+        let mut bare = BareStep::record(&ctrl, x0.as_slice());
+        g.bench_function("controller_step_paper", |b| b.iter(|| bare.step()));
         g.sample_size(10);
         let gamma = Gamma::sine(1.0, 1.0, 0.0);
         g.bench_function("simulate_paper_T5_dt1e-5", |b| {

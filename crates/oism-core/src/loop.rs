@@ -267,13 +267,20 @@ impl Controller {
     /// One sample of the output-feedback loop (docs/method.md §5): reads `y = y(k·dt)`, writes the control
     /// `u_out` (m) to hold over `[k·dt, (k+1)·dt)`, and advances the state. Allocation-free.
     pub fn step(&self, st: &mut State, k: usize, y: &[f64], u_out: &mut [f64]) -> Result<()> {
-        self.load_y(st, y, u_out)?;
+        // The checks of `load_y` without its copy (y is read in place); its errors on failure.
+        let finite = y.iter().fold(true, |a, v| a & v.is_finite());
+        if !(finite && y.len() == self.p() && u_out.len() == self.m()) {
+            self.load_y(st, y, u_out)?;
+        }
         let (t, dt) = (k as f64 * self.config.dt, self.config.dt);
         let sc = self.config.observer.coordinates == Coordinates::SlidingCompensated;
-        // s = G y + σ (does not depend on x̂).
-        oism::sliding_variable(&self.plant, &st.y, &st.sigma, &mut st.gy, &mut st.s);
+        // s = G y + σ (does not depend on x̂; G y first, as σ(0) = −G y(0) was made).
+        self.plant.g_into(y, st.gy.as_mut_slice());
+        for i in 0..st.s.len() {
+            st.s[i] = st.gy[i] + st.sigma[i];
+        }
         // Observer coordinates: y_o = y − C B s in sliding-compensated coordinates.
-        st.y_o.as_mut_slice().copy_from_slice(st.y.as_slice());
+        st.y_o.as_mut_slice().copy_from_slice(y);
         if sc {
             self.plant.sub_cb(st.s.as_slice(), st.y_o.as_mut_slice());
             self.observer.sliding_input(&mut st.obs, st.s.as_slice());

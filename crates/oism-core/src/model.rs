@@ -321,31 +321,31 @@ impl StackedPlant {
     /// `out += B v` (v: m).
     #[inline]
     pub fn add_b(&self, v: &[f64], out: &mut [f64]) {
-        self.b_op.apply_acc(1.0, v, out);
+        self.b_op.apply_acc_inline(1.0, v, out);
     }
 
     /// `out −= B v` (v: m).
     #[inline]
     pub fn sub_b(&self, v: &[f64], out: &mut [f64]) {
-        self.b_op.apply_acc(-1.0, v, out);
+        self.b_op.apply_acc_inline(-1.0, v, out);
     }
 
     /// `out += alpha · (Ã B) v` (v: m).
     #[inline]
     pub fn add_a_tilde_b(&self, alpha: f64, v: &[f64], out: &mut [f64]) {
-        self.atb_op.apply_acc(alpha, v, out);
+        self.atb_op.apply_acc_inline(alpha, v, out);
     }
 
     /// `out −= (C B) v` (v: m, out: p̄).
     #[inline]
     pub fn sub_cb(&self, v: &[f64], out: &mut [f64]) {
-        self.cb_op.apply_acc(-1.0, v, out);
+        self.cb_op.apply_acc_inline(-1.0, v, out);
     }
 
     /// `out = G y` (y: p̄, out: m).
     #[inline]
     pub fn g_into(&self, y: &[f64], out: &mut [f64]) {
-        num::mat_vec(&self.g_rm, y, out);
+        num::mat_vec_inline(&self.g_rm, y, out);
     }
 
     /// `out = G C v` (v: n̄, out: m).
@@ -357,7 +357,7 @@ impl StackedPlant {
     /// `out = G C A v` (v: n̄, out: m).
     #[inline]
     pub fn gca_into(&self, v: &[f64], out: &mut [f64]) {
-        num::mat_vec(&self.gca_rm, v, out);
+        num::mat_vec_inline(&self.gca_rm, v, out);
     }
 
     /// Index of the plant that owns stacked state entry `i`.

@@ -200,6 +200,39 @@ impl DenseOp {
     }
 }
 
+impl DenseOp {
+    /// [`Self::apply_acc`], with the one-column product by columns (m = 1: B, C B, Ã B, J of a
+    /// small plant) inlined at the caller: the same numbers without the call.
+    #[inline(always)]
+    pub fn apply_acc_inline(&self, alpha: f64, x: &[f64], out: &mut [f64]) {
+        if self.by_columns && x.len() == 1 {
+            let a = alpha * x[0];
+            for (o, mv) in out.iter_mut().zip(&self.v) {
+                *o += mv * a;
+            }
+            return;
+        }
+        self.apply_acc(alpha, x, out)
+    }
+}
+
+/// [`mat_vec`] forced inline at the caller (the small products of every sample, G y and
+/// G C A x̂ with m = 1): the same operations in the same order.
+#[inline(always)]
+pub fn mat_vec_inline(m: &[f64], x: &[f64], out: &mut [f64]) {
+    let c = x.len();
+    if c == 1 {
+        let (x0, r) = (x[0], out.len());
+        for (o, mv) in out.iter_mut().zip(&m[..r]) {
+            *o = mv * x0;
+        }
+        return;
+    }
+    for (o, row) in out.iter_mut().zip(m.chunks_exact(c)) {
+        *o = dot_inline(row, x);
+    }
+}
+
 /// `out += alpha · M x` for a column-major M, with the row count fixed below 33 rows.
 #[inline(always)]
 fn column_form(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
@@ -271,7 +304,6 @@ impl pulp::WithSimd for RowForm<'_> {
 
 /// [`dot`] forced inline (so that it is compiled for the SIMD of the caller's dispatch): the
 /// same four partial sums from 8 terms on, combined in the same order.
-#[cfg(feature = "std")]
 #[inline(always)]
 fn dot_inline(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
@@ -464,6 +496,141 @@ impl pulp::WithSimd for SimdMatVecAcc<'_> {
             }
             *o += self.alpha * sum;
         }
+    }
+}
+
+/// The operators of [`small_update`], column-major, for n̄ < [`COLUMN_FORM_ROWS`] rows: L (n̄×p̄),
+/// `[e^{Ã dt} − I, Γ]` (n̄×2n̄, side by side) and `Φ − I` (n̄×n̄).
+#[derive(Debug, Clone)]
+pub struct SmallUpdate {
+    l: alloc::vec::Vec<f64>,
+    eg: alloc::vec::Vec<f64>,
+    phi: alloc::vec::Vec<f64>,
+    #[cfg(feature = "std")]
+    arch: pulp::Arch,
+}
+
+impl SmallUpdate {
+    /// From the matrices (None above [`COLUMN_FORM_ROWS`] rows or for mismatched shapes).
+    pub fn new(
+        l: &DMatrix<f64>,
+        e: &DMatrix<f64>,
+        gamma: &DMatrix<f64>,
+        phi: &DMatrix<f64>,
+    ) -> Option<Self> {
+        let n = e.nrows();
+        let square = |m: &DMatrix<f64>| m.nrows() == n && m.ncols() == n;
+        if n == 0 || n >= COLUMN_FORM_ROWS || l.nrows() != n {
+            return None;
+        }
+        if !(square(e) && square(gamma) && square(phi)) {
+            return None;
+        }
+        let mut eg = col_major(e);
+        eg.extend_from_slice(gamma.as_slice());
+        Some(SmallUpdate {
+            l: col_major(l),
+            eg,
+            phi: col_major(phi),
+            #[cfg(feature = "std")]
+            arch: pulp::Arch::new(),
+        })
+    }
+
+    /// `w = f + L e_y`, `x += (E x + Γ w)` and, with r, `r += (Φ − I) r` (each sum formed from zero
+    /// before it is added): the products of [`DenseOp::apply_acc`] by columns (the same operations
+    /// in the same order, so the same numbers), in one SIMD dispatch with the rows fixed.
+    #[inline]
+    pub fn apply(&self, ey: &[f64], f: &[f64], w: &mut [f64], x: &mut [f64], r: Option<&mut [f64]>) {
+        let k = SmallKernel {
+            u: self,
+            ey,
+            f,
+            w,
+            x,
+            r,
+        };
+        #[cfg(feature = "std")]
+        return self.arch.dispatch(k);
+        #[cfg(not(feature = "std"))]
+        k.run()
+    }
+}
+
+struct SmallKernel<'a> {
+    u: &'a SmallUpdate,
+    ey: &'a [f64],
+    f: &'a [f64],
+    w: &'a mut [f64],
+    x: &'a mut [f64],
+    r: Option<&'a mut [f64]>,
+}
+
+impl SmallKernel<'_> {
+    #[inline(always)]
+    fn run(self) {
+        macro_rules! arms {
+            ($($r:literal),*) => {
+                match self.x.len() {
+                    $( $r => return self.fixed::<$r>(), )*
+                    _ => unreachable!("SmallUpdate has fewer than COLUMN_FORM_ROWS rows"),
+                }
+            };
+        }
+        arms!(
+            1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
+            25, 26, 27, 28, 29, 30, 31
+        );
+    }
+
+    #[inline(always)]
+    fn fixed<const R: usize>(self) {
+        let u = self.u;
+        // w = f + L e_y (L's columns added to f in turn, as `cm_fixed`).
+        let mut w: [f64; R] = self.f.try_into().expect("rows");
+        for (col, e) in u.l.as_chunks::<R>().0.iter().zip(self.ey) {
+            for i in 0..R {
+                w[i] += col[i] * e;
+            }
+        }
+        *<&mut [f64; R]>::try_from(self.w).expect("rows") = w;
+        // x += (E x + Γ w): the columns of [E Γ] against [x; w], from zero.
+        let x: &mut [f64; R] = self.x.try_into().expect("rows");
+        let (ce, cg) = u.eg.as_chunks::<R>().0.split_at(R);
+        let mut v = [0.0; R];
+        for (col, xj) in ce.iter().zip(x.iter()) {
+            for i in 0..R {
+                v[i] += col[i] * xj;
+            }
+        }
+        for (col, wj) in cg.iter().zip(&w) {
+            for i in 0..R {
+                v[i] += col[i] * wj;
+            }
+        }
+        for i in 0..R {
+            x[i] += v[i];
+        }
+        let Some(r) = self.r else { return };
+        let r: &mut [f64; R] = r.try_into().expect("rows");
+        let mut v = [0.0; R];
+        for (col, rj) in u.phi.as_chunks::<R>().0.iter().zip(r.iter()) {
+            for i in 0..R {
+                v[i] += col[i] * rj;
+            }
+        }
+        for i in 0..R {
+            r[i] += v[i];
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl pulp::WithSimd for SmallKernel<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        self.run()
     }
 }
 

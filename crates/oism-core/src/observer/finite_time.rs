@@ -455,6 +455,8 @@ pub(crate) struct DenseUpdate {
     pub(crate) e: num::DenseOp,
     pub(crate) gamma: num::DenseOp,
     pub(crate) phi: num::DenseOp,
+    /// The three with L, for the loop's update in one pass (the same numbers).
+    small: Option<num::SmallUpdate>,
 }
 
 impl FiniteTime {
@@ -558,6 +560,7 @@ impl FiniteTime {
                     e: num::DenseOp::new(&e),
                     gamma: num::DenseOp::new(&g),
                     phi: num::DenseOp::new(&phi),
+                    small: num::SmallUpdate::new(l_gain, &e, &g, &phi),
                 }
             }),
         })
@@ -753,7 +756,7 @@ impl FiniteTime {
             *d = a - b;
         }
         fs.s_prev.copy_from_slice(s);
-        self.hold.apply_acc(1.0, &fs.ds, x_tilde);
+        self.hold.apply_acc_inline(1.0, &fs.ds, x_tilde);
     }
 
     /// The estimate at sample k from `e_y = y_o − C x̃`: the windows' sums, a completed
@@ -842,6 +845,11 @@ impl FiniteTime {
         f_o: &[f64],
         x_tilde: &mut [f64],
     ) {
+        if let Some(sm) = self.dense.as_ref().and_then(|d| d.small.as_ref()) {
+            // Small n̄: L, [e^{Ã dt} − I, Γ] and Φ − I in one pass (what the branches below do).
+            let r = fs.window.is_some().then_some(&mut fs.rhat[..]);
+            return sm.apply(ey, f_o, &mut fs.w, x_tilde, r);
+        }
         fs.w.copy_from_slice(f_o);
         // Without the dense update, r̂'s input `−L C r̂` is formed here too: one pass over L
         // for both products (L is n̄×p̄, the largest operator of the step).
