@@ -595,17 +595,20 @@ impl SmallKernel<'_> {
         }
         *<&mut [f64; R]>::try_from(self.w).expect("rows") = w;
         // x += (E x + Γ w): the columns of [E Γ] against [x; w], from zero.
+        // (Square R×R blocks as arrays: every loop of fixed length, unrolled.)
         let x: &mut [f64; R] = self.x.try_into().expect("rows");
         let (ce, cg) = u.eg.as_chunks::<R>().0.split_at(R);
+        let ce: &[[f64; R]; R] = ce.try_into().expect("square");
+        let cg: &[[f64; R]; R] = cg.try_into().expect("square");
         let mut v = [0.0; R];
-        for (col, xj) in ce.iter().zip(x.iter()) {
+        for j in 0..R {
             for i in 0..R {
-                v[i] += col[i] * xj;
+                v[i] += ce[j][i] * x[j];
             }
         }
-        for (col, wj) in cg.iter().zip(&w) {
+        for j in 0..R {
             for i in 0..R {
-                v[i] += col[i] * wj;
+                v[i] += cg[j][i] * w[j];
             }
         }
         for i in 0..R {
@@ -613,10 +616,11 @@ impl SmallKernel<'_> {
         }
         let Some(r) = self.r else { return };
         let r: &mut [f64; R] = r.try_into().expect("rows");
+        let cp: &[[f64; R]; R] = u.phi.as_chunks::<R>().0.try_into().expect("square");
         let mut v = [0.0; R];
-        for (col, rj) in u.phi.as_chunks::<R>().0.iter().zip(r.iter()) {
+        for j in 0..R {
             for i in 0..R {
-                v[i] += col[i] * rj;
+                v[i] += cp[j][i] * r[j];
             }
         }
         for i in 0..R {
