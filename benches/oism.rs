@@ -148,7 +148,9 @@ impl<'a> BareStep<'a> {
             self.k = 0;
         }
         let y = &self.ys[self.k * p..(self.k + 1) * p];
-        self.ctrl.step(&mut self.st, self.k, y, &mut self.u).unwrap();
+        self.ctrl
+            .step(&mut self.st, self.k, y, &mut self.u)
+            .unwrap();
         black_box(&self.u);
         self.k += 1;
     }

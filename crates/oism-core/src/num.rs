@@ -201,16 +201,24 @@ impl DenseOp {
 }
 
 impl DenseOp {
-    /// [`Self::apply_acc`], with the one-column product by columns (m = 1: B, C B, Ã B, J of a
-    /// small plant) inlined at the caller: the same numbers without the call.
+    /// [`Self::apply_acc`] with the column form (below [`COLUMN_FORM_ROWS`] rows: B, C B, Ã B, J
+    /// and C of a small plant) inlined at the caller, rows fixed, without the SIMD dispatch: the
+    /// same operations in the same order, without the call.
     #[inline(always)]
     pub fn apply_acc_inline(&self, alpha: f64, x: &[f64], out: &mut [f64]) {
-        if self.by_columns && x.len() == 1 {
-            let a = alpha * x[0];
-            for (o, mv) in out.iter_mut().zip(&self.v) {
-                *o += mv * a;
+        if self.by_columns {
+            macro_rules! arms {
+                ($($r:literal),*) => {
+                    match out.len() {
+                        $( $r => return cm_fixed::<$r>(alpha, &self.v, x, out), )*
+                        _ => {}
+                    }
+                };
             }
-            return;
+            arms!(
+                1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
+                24, 25, 26, 27, 28, 29, 30, 31
+            );
         }
         self.apply_acc(alpha, x, out)
     }
@@ -541,7 +549,14 @@ impl SmallUpdate {
     /// before it is added): the products of [`DenseOp::apply_acc`] by columns (the same operations
     /// in the same order, so the same numbers), in one SIMD dispatch with the rows fixed.
     #[inline]
-    pub fn apply(&self, ey: &[f64], f: &[f64], w: &mut [f64], x: &mut [f64], r: Option<&mut [f64]>) {
+    pub fn apply(
+        &self,
+        ey: &[f64],
+        f: &[f64],
+        w: &mut [f64],
+        x: &mut [f64],
+        r: Option<&mut [f64]>,
+    ) {
         let k = SmallKernel {
             u: self,
             ey,
