@@ -46,6 +46,18 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// four partial sums from 8 terms on, combined in the same order).
 #[inline]
 pub fn dot4(r: [&[f64]; 4], x: &[f64]) -> [f64; 4] {
+    macro_rules! arms {
+        ($($n:literal),*) => {
+            match x.len() {
+                $( $n => return dot4_fixed::<$n>(r, x), )*
+                _ => {}
+            }
+        };
+    }
+    arms!(
+        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+        26, 27, 28, 29, 30, 31
+    );
     let n = x.len();
     let r = r.map(|v| &v[..n]);
     let mut out = [0.0; 4];
@@ -70,6 +82,41 @@ pub fn dot4(r: [&[f64]; 4], x: &[f64]) -> [f64; 4] {
     for ((o, sk), v) in out.iter_mut().zip(s).zip(r) {
         let mut t = (sk[0] + sk[2]) + (sk[1] + sk[3]);
         for i in full..n {
+            t += v[i] * x[i];
+        }
+        *o = t;
+    }
+    out
+}
+
+/// [`dot4`] with the length fixed (small n̄: every loop unrolled, no bounds checks): the same
+/// operations in the same order.
+#[inline(always)]
+fn dot4_fixed<const N: usize>(r: [&[f64]; 4], x: &[f64]) -> [f64; 4] {
+    let x: &[f64; N] = x.try_into().expect("length");
+    let r = r.map(|v| -> &[f64; N] { v[..N].try_into().expect("length") });
+    let mut out = [0.0; 4];
+    if N < 8 {
+        for (o, v) in out.iter_mut().zip(r) {
+            for i in 0..N {
+                *o += v[i] * x[i];
+            }
+        }
+        return out;
+    }
+    let full = N / 4 * 4;
+    let mut s = [[0.0; 4]; 4];
+    for c in 0..N / 4 {
+        let j = 4 * c;
+        for (sk, v) in s.iter_mut().zip(r) {
+            for l in 0..4 {
+                sk[l] += v[j + l] * x[j + l];
+            }
+        }
+    }
+    for ((o, sk), v) in out.iter_mut().zip(s).zip(r) {
+        let mut t = (sk[0] + sk[2]) + (sk[1] + sk[3]);
+        for i in full..N {
             t += v[i] * x[i];
         }
         *o = t;
@@ -514,6 +561,9 @@ pub struct SmallUpdate {
     l: alloc::vec::Vec<f64>,
     eg: alloc::vec::Vec<f64>,
     phi: alloc::vec::Vec<f64>,
+    /// C's blocks row-major back to back when every plant has the same p_a×n_a ≤ 6×6, with
+    /// that shape (see [`Self::with_c_blocks`]).
+    c_blocks: Option<(alloc::vec::Vec<f64>, usize, usize)>,
     #[cfg(feature = "std")]
     arch: pulp::Arch,
 }
@@ -540,9 +590,53 @@ impl SmallUpdate {
             l: col_major(l),
             eg,
             phi: col_major(phi),
+            c_blocks: None,
             #[cfg(feature = "std")]
             arch: pulp::Arch::new(),
         })
+    }
+
+    /// With C as `blocks` (row-major, back to back) of one shape `pa×na` (ignored unless both
+    /// are 1..=6): [`Self::c_into`] then applies it block by block.
+    pub fn with_c_blocks(mut self, blocks: alloc::vec::Vec<f64>, pa: usize, na: usize) -> Self {
+        if (1..=6).contains(&pa) && (1..=6).contains(&na) && blocks.len() % (pa * na) == 0 {
+            self.c_blocks = Some((blocks, pa, na));
+        }
+        self
+    }
+
+    /// `out = C x` block by block ([`block_mv`]'s sums: the numbers of `StackedPlant::c_into`),
+    /// the shape dispatched once; false (nothing written) without uniform blocks.
+    #[inline]
+    pub fn c_into(&self, x: &[f64], out: &mut [f64]) -> bool {
+        let Some((c, pa, na)) = &self.c_blocks else {
+            return false;
+        };
+        #[inline(always)]
+        fn uni<const R: usize, const C: usize>(c: &[f64], x: &[f64], out: &mut [f64]) {
+            // (Indices, not zipped chunks: the 36 shapes in one function leave zip uninlined.)
+            for b in 0..out.len() / R {
+                let blk = &c[b * R * C..(b + 1) * R * C];
+                mv_fixed::<R, C>(blk, &x[b * C..(b + 1) * C], &mut out[b * R..(b + 1) * R]);
+            }
+        }
+        macro_rules! shapes {
+            ($($r:literal),*) => {
+                match (*pa, *na) {
+                    $(
+                        ($r, 1) => uni::<$r, 1>(c, x, out),
+                        ($r, 2) => uni::<$r, 2>(c, x, out),
+                        ($r, 3) => uni::<$r, 3>(c, x, out),
+                        ($r, 4) => uni::<$r, 4>(c, x, out),
+                        ($r, 5) => uni::<$r, 5>(c, x, out),
+                        ($r, 6) => uni::<$r, 6>(c, x, out),
+                    )*
+                    _ => return false,
+                }
+            };
+        }
+        shapes!(1, 2, 3, 4, 5, 6);
+        true
     }
 
     /// `w = f + L e_y`, `x += (E x + Γ w)` and, with r, `r += (Φ − I) r` (each sum formed from zero

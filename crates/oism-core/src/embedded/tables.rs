@@ -210,7 +210,8 @@ impl<'a, T: Real> TableView<'a, T> {
         if s > top {
             s = top;
         }
-        let i = (s.to_f64() as usize).min(self.rows - 2);
+        // 0 ≤ s ≤ top here (or NaN, 0 either way): the signed conversion is exact and cheaper.
+        let i = (s.to_f64() as i64 as usize).min(self.rows - 2);
         (i, s - T::from_usize(i))
     }
     /// The value at `t` into `out` (`width` long).

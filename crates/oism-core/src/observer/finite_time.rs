@@ -560,7 +560,19 @@ impl FiniteTime {
                     e: num::DenseOp::new(&e),
                     gamma: num::DenseOp::new(&g),
                     phi: num::DenseOp::new(&phi),
-                    small: num::SmallUpdate::new(l_gain, &e, &g, &phi),
+                    small: num::SmallUpdate::new(l_gain, &e, &g, &phi).map(|s| {
+                        // C block by block when the plants share one shape (fewer products
+                        // than the dense C, the same numbers as `StackedPlant::c_into`).
+                        let bl = plant.blocks();
+                        let (pa, na) = (bl[0].c.nrows(), bl[0].c.ncols());
+                        let uniform = bl.iter().all(|b| b.c.shape() == (pa, na));
+                        let c: Vec<f64> = bl.iter().flat_map(|b| num::row_major(&b.c)).collect();
+                        if uniform {
+                            s.with_c_blocks(c, pa, na)
+                        } else {
+                            s
+                        }
+                    }),
                 }
             }),
         })
@@ -902,6 +914,11 @@ impl FiniteTime {
     /// `out = C x` (p̄).
     #[inline]
     pub(crate) fn c_into(&self, plant: &StackedPlant, x: &[f64], out: &mut [f64]) {
+        if let Some(s) = self.dense.as_ref().and_then(|d| d.small.as_ref()) {
+            if s.c_into(x, out) {
+                return;
+            }
+        }
         match &self.c_op {
             Some(c) => {
                 out.iter_mut().for_each(|v| *v = 0.0);
