@@ -599,7 +599,7 @@ impl SmallUpdate {
     /// With C as `blocks` (row-major, back to back) of one shape `pa×na` (ignored unless both
     /// are 1..=6): [`Self::c_into`] then applies it block by block.
     pub fn with_c_blocks(mut self, blocks: alloc::vec::Vec<f64>, pa: usize, na: usize) -> Self {
-        if (1..=6).contains(&pa) && (1..=6).contains(&na) && blocks.len() % (pa * na) == 0 {
+        if (1..=6).contains(&pa) && (1..=6).contains(&na) && blocks.len().is_multiple_of(pa * na) {
             self.c_blocks = Some((blocks, pa, na));
         }
         self
