@@ -83,6 +83,18 @@ pub struct Controller {
 impl Controller {
     /// Validates the configuration and precomputes G, Ã-products, H⁺ (see [`StackedPlant`]).
     pub fn new(config: ControllerConfig) -> Result<Self> {
+        Self::with_window_gains(config, Vec::new())
+    }
+
+    /// [`Self::new`] reusing finite-time window gains already computed for this plant, L and
+    /// dt (by [`crate::finite_time::ErrorModel::window`], as the tuning does): each is used
+    /// only where it matches the configuration's window and the model to the bit (see
+    /// [`crate::finite_time::FiniteTime::new_with`]), so the controller is the same as
+    /// [`Self::new`]'s.
+    pub fn with_window_gains(
+        config: ControllerConfig,
+        prebuilt: Vec<crate::finite_time::WindowGains>,
+    ) -> Result<Self> {
         let plant = StackedPlant::new(config.plants.clone())?;
         let (n, m) = (plant.n(), plant.m());
         if !(config.dt.is_finite() && config.dt > 0.0) {
@@ -125,7 +137,7 @@ impl Controller {
             b.validate("beta_fallback")?;
         }
         config.switching.validate()?;
-        let observer = Observer::new(config.observer.clone(), &plant, config.dt)?;
+        let observer = Observer::new_with(config.observer.clone(), &plant, config.dt, prebuilt)?;
         if config.divergence_limit.is_nan() || config.divergence_limit <= 0.0 {
             return Err(Error::value(
                 "divergence_limit",

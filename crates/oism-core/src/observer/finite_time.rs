@@ -103,6 +103,27 @@ pub struct ErrorModel {
     /// `J = ∫_0^dt e^{Ã(dt−τ)} (τ/dt) dτ · Ã B` (n̄×m): the effect on z of s moving linearly
     /// from s_k to s_{k+1} within the sample, which the held `Ã B s_k` leaves out.
     hold: DMatrix<f64>,
+    /// FNV-1a of the bits of Φ and C: what a window's gains depend on (see
+    /// [`FiniteTime::new_with`]).
+    key: u64,
+}
+
+/// FNV-1a over the shapes and the bit patterns of matrices: a cheap identity of the inputs
+/// of [`ErrorModel::window`] (not a cryptographic hash: the inputs are not adversarial).
+fn fingerprint(mats: &[&DMatrix<f64>]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |v: u64| {
+        for b in v.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    for m in mats {
+        eat(m.nrows() as u64);
+        eat(m.ncols() as u64);
+        m.iter().for_each(|v| eat(v.to_bits()));
+    }
+    h
 }
 
 /// The gains of one window.
@@ -118,9 +139,15 @@ pub struct WindowGains {
     pub conditioning: f64,
     /// Directions of r kept (n̄ when the window determines the whole state).
     pub rank: usize,
+    /// The key of the [`ErrorModel`] that made them.
+    model: u64,
 }
 
 impl WindowGains {
+    /// The [`ErrorModel::key`] of the model that made them.
+    pub fn model_key(&self) -> u64 {
+        self.model
+    }
     /// The number of points S.
     pub fn points(&self) -> usize {
         self.blocks.len()
@@ -216,17 +243,24 @@ impl ErrorModel {
                 }
             }
         }
+        let key = fingerprint(&[&phi, &c]);
         Ok(ErrorModel {
             phi,
             c,
             taylor,
             hold,
+            key,
         })
     }
 
     /// The Taylor order of the exact update.
     pub fn taylor_order(&self) -> usize {
         self.taylor
+    }
+
+    /// A hash of Φ and C to the bit (what the windows' gains depend on).
+    pub fn key(&self) -> u64 {
+        self.key
     }
 
     /// Φ (n̄×n̄).
@@ -312,6 +346,7 @@ impl ErrorModel {
             noise_gain: nmat.norm(),
             conditioning: smin / smax,
             rank,
+            model: self.key,
         })
     }
 }
@@ -467,6 +502,23 @@ impl FiniteTime {
         windows: &[Window],
         bound: Profile,
     ) -> Result<Self> {
+        Self::new_with(plant, l_gain, dt, windows, bound, Vec::new())
+    }
+
+    /// [`Self::new`] reusing window gains already computed by [`ErrorModel::window`] (the
+    /// tuning computes them to choose the windows): a window's gains are taken from
+    /// `prebuilt` where one was made by an error model with the same Φ and C to the bit and
+    /// for the same K, Δ and floor, and computed otherwise (unused ones are dropped). The
+    /// result is the same as [`Self::new`]'s; the check costs one Φ (cheap beside a window's
+    /// least squares).
+    pub fn new_with(
+        plant: &StackedPlant,
+        l_gain: &DMatrix<f64>,
+        dt: f64,
+        windows: &[Window],
+        bound: Profile,
+        mut prebuilt: Vec<WindowGains>,
+    ) -> Result<Self> {
         bound.validate("observer.injection.bound")?;
         if windows.len() > MAX_WINDOWS {
             return Err(Error::value(
@@ -507,7 +559,22 @@ impl FiniteTime {
         let model = ErrorModel::new(plant, l_gain, dt)?;
         let windows = windows
             .iter()
-            .map(|w| model.window(*w))
+            .map(|w| {
+                let same = |g: &WindowGains| {
+                    g.model == model.key
+                        && g.spec.window == w.window
+                        && g.spec.spacing == w.spacing
+                        && g.spec.floor.to_bits() == w.floor.to_bits()
+                };
+                match prebuilt.iter().position(same) {
+                    // The checks' tolerances are not inputs of the gains: the window's own.
+                    Some(i) => Ok(WindowGains {
+                        spec: *w,
+                        ..prebuilt.swap_remove(i)
+                    }),
+                    None => model.window(*w),
+                }
+            })
             .collect::<Result<Vec<_>>>()?;
         Ok(FiniteTime {
             windows,
@@ -1088,5 +1155,76 @@ mod tests {
             op.apply_acc2(1.0, &e, &mut w, -1.0, &c, &mut wr);
             assert_eq!((w, wr), (w1, wr1), "{sizes:?}");
         }
+    }
+}
+
+#[cfg(test)]
+mod prebuilt_tests {
+    use super::*;
+    use crate::model::PlantBlocks;
+
+    fn setup() -> (StackedPlant, DMatrix<f64>) {
+        let blocks = (0..3)
+            .map(|k| PlantBlocks {
+                a: DMatrix::from_fn(3, 3, |i, j| if j == i + 1 { 1.0 } else { -0.1 * k as f64 }),
+                b: DMatrix::from_fn(3, 1, |i, _| if i == 2 { 1.0 } else { 0.0 }),
+                c: DMatrix::from_fn(1, 3, |_, j| [1.0, 0.0, 0.5][j]),
+            })
+            .collect();
+        let pl = StackedPlant::new(blocks).unwrap();
+        let l = DMatrix::from_fn(pl.n(), pl.p(), |i, j| if i / 3 == j { 2.0 } else { 0.0 });
+        (pl, l)
+    }
+
+    /// Prebuilt gains are used only for the same model and window (K, Δ, floor), and give the
+    /// same estimator as computing them: marked gains show which were taken.
+    #[test]
+    fn prebuilt_window_gains_are_used_only_where_they_match() {
+        let (pl, l) = setup();
+        let dt = 1e-3;
+        let w = |window, floor| Window {
+            window,
+            spacing: 2,
+            floor,
+            residual_tol: f64::INFINITY,
+            error_bound: f64::INFINITY,
+        };
+        let windows = [w(10, 1e-6), w(40, 0.0)];
+        let bound = Profile::Constant(1.0);
+        let plain = FiniteTime::new(&pl, &l, dt, &windows, bound.clone()).unwrap();
+        let model = ErrorModel::new(&pl, &l, dt).unwrap();
+        let pre: Vec<WindowGains> = windows.iter().map(|w| model.window(*w).unwrap()).collect();
+        let with = FiniteTime::new_with(&pl, &l, dt, &windows, bound.clone(), pre.clone()).unwrap();
+        for (a, b) in plain.windows().iter().zip(with.windows()) {
+            assert_eq!(a.blocks, b.blocks);
+            assert_eq!(a.spec, b.spec);
+        }
+        // Marked (the first block's first entry set to 7): taken where K, Δ, floor and the model
+        // match; another floor, or another L, is computed afresh.
+        let marked = |mut g: WindowGains| {
+            g.blocks[0][0] = 7.0;
+            g
+        };
+        let pre_m: Vec<WindowGains> = pre.into_iter().map(marked).collect();
+        let tol = [
+            Window {
+                residual_tol: 3.0,
+                error_bound: 2.0,
+                ..windows[0]
+            },
+            windows[1],
+        ];
+        let got = FiniteTime::new_with(&pl, &l, dt, &tol, bound.clone(), pre_m.clone()).unwrap();
+        assert_eq!(got.windows()[0].blocks[0][0], 7.0);
+        assert_eq!(got.windows()[0].spec, tol[0]);
+        assert_eq!(got.windows()[1].blocks[0][0], 7.0);
+        let other_floor = [w(10, 2e-6), windows[1]];
+        let got =
+            FiniteTime::new_with(&pl, &l, dt, &other_floor, bound.clone(), pre_m.clone()).unwrap();
+        assert_ne!(got.windows()[0].blocks[0][0], 7.0);
+        assert_eq!(got.windows()[1].blocks[0][0], 7.0);
+        let l2 = &l * 1.5;
+        let got = FiniteTime::new_with(&pl, &l2, dt, &windows, bound, pre_m).unwrap();
+        assert!(got.windows().iter().all(|g| g.blocks[0][0] != 7.0));
     }
 }

@@ -386,6 +386,17 @@ fn mismatched() -> ! {
 impl Observer {
     /// Validates the configuration and derives `H⁺` (or `H_Â⁺`).
     pub fn new(config: ObserverConfig, plant: &StackedPlant, dt: f64) -> Result<Self> {
+        Self::new_with(config, plant, dt, Vec::new())
+    }
+
+    /// [`Self::new`] reusing precomputed finite-time window gains where they match (see
+    /// [`FiniteTime::new_with`]).
+    pub fn new_with(
+        config: ObserverConfig,
+        plant: &StackedPlant,
+        dt: f64,
+        prebuilt: Vec<finite_time::WindowGains>,
+    ) -> Result<Self> {
         config.validate(plant, dt)?;
         let l = plant.observability_index();
         let h_pinv = match &config.injection {
@@ -420,12 +431,13 @@ impl Observer {
                 Estimator::Differentiator(Differentiator::new(lipschitz.clone(), lambda, l))
             }
             Injection::FiniteTime { windows, bound } => {
-                Estimator::FiniteTime(alloc::boxed::Box::new(FiniteTime::new(
+                Estimator::FiniteTime(alloc::boxed::Box::new(FiniteTime::new_with(
                     plant,
                     &config.l_gain,
                     dt,
                     windows,
                     bound.clone(),
+                    prebuilt,
                 )?))
             }
         };

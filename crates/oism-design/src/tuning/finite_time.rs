@@ -8,6 +8,7 @@ use super::solvers::{norm2, norm2_upper};
 use super::spec::ControllerSpec;
 use crate::model::MultiPlant;
 use nalgebra::DMatrix;
+use oism_core::finite_time::WindowGains;
 use oism_core::{Error, Profile, Result};
 
 /// The chosen windows of the finite-time observer.
@@ -99,10 +100,11 @@ pub fn choose_window(
     l: usize,
     overridden: &mut Vec<String>,
 ) -> Result<WindowChoice> {
-    choose_window_with(sys, l_gain, spec, horizon, b, r0, l, None, overridden)
+    choose_window_with(sys, l_gain, spec, horizon, b, r0, l, None, overridden).map(|(w, _)| w)
 }
 
-/// [`choose_window`] given ‖Ã − L C‖₂ where the caller has it (one SVD of n̄×n̄ less).
+/// [`choose_window`] given ‖Ã − L C‖₂ where the caller has it (one SVD of n̄×n̄ less), with
+/// the gains of the chosen windows (for the controller, which would compute them again).
 pub(super) fn choose_window_with(
     sys: &MultiPlant,
     l_gain: &DMatrix<f64>,
@@ -113,7 +115,7 @@ pub(super) fn choose_window_with(
     l: usize,
     ahat_norm: Option<f64>,
     overridden: &mut Vec<String>,
-) -> Result<WindowChoice> {
+) -> Result<(WindowChoice, Vec<WindowGains>)> {
     use oism_core::finite_time::{ErrorModel, Window};
     let model = ErrorModel::new(sys.stacked(), l_gain, spec.dt)?;
     let (n, p) = (sys.n(), sys.p());
@@ -141,7 +143,7 @@ pub(super) fn choose_window_with(
         let window = spacing * k.div_ceil(spacing);
         (window, spacing, window / spacing + 1)
     };
-    let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
+    let build_with = |k: usize, floor: f64| -> Result<(WindowReport, WindowGains)> {
         crate::interrupt::poll_now()?;
         let (window, spacing, points) = shape(k);
         let g = model.window(Window {
@@ -151,7 +153,7 @@ pub(super) fn choose_window_with(
             residual_tol: f64::INFINITY,
             error_bound: f64::INFINITY,
         })?;
-        Ok(WindowReport {
+        let report = WindowReport {
             t: window as f64 * dt,
             window,
             spacing,
@@ -163,10 +165,11 @@ pub(super) fn choose_window_with(
             rank: g.rank,
             residual_tol: f64::INFINITY,
             error_bound: f64::INFINITY,
-        })
+        };
+        Ok((report, g))
     };
-    let build = |k: usize| -> Result<WindowReport> {
-        let w = build_with(k.max(min_points - 1), 0.0)?;
+    let build = |k: usize| -> Result<(WindowReport, WindowGains)> {
+        let (w, g) = build_with(k.max(min_points - 1), 0.0)?;
         if w.rank < n {
             return Err(Error::value(
                 "t_c",
@@ -176,10 +179,10 @@ pub(super) fn choose_window_with(
                 ),
             ));
         }
-        Ok(w)
+        Ok((w, g))
     };
     let steps = |t: f64| ((t / dt).round() as usize).max(1);
-    let (last, rule) = if let Some(t) = spec.t_c {
+    let ((last, last_gains), rule) = if let Some(t) = spec.t_c {
         if !(t.is_finite() && t > 0.0 && t < horizon) {
             return Err(Error::value(
                 "t_c",
@@ -189,7 +192,7 @@ pub(super) fn choose_window_with(
         overridden.push("t_c".into());
         (build(steps(t))?, format!("given ({t} s)"))
     } else {
-        let mut best: Option<WindowReport> = None;
+        let mut best: Option<(WindowReport, WindowGains)> = None;
         let mut last_err = None;
         let mut chosen = None;
         for frac in [0.005, 0.01, 0.02, 0.05] {
@@ -198,20 +201,20 @@ pub(super) fn choose_window_with(
                 continue;
             }
             match build(k) {
-                Ok(w) if w.predicted_error <= target => {
+                Ok((w, g)) if w.predicted_error <= target => {
                     let rule = format!(
                         "the shortest of {{0.005, 0.01, 0.02, 0.05}}·T whose predicted error {:.2e} <= 1e-3·μ (σ = {:.1e}, l = {l})",
                         w.predicted_error, spec.noise
                     );
-                    chosen = Some((w, rule));
+                    chosen = Some(((w, g), rule));
                     break;
                 }
-                Ok(w) => {
+                Ok((w, g)) => {
                     if best
                         .as_ref()
-                        .is_none_or(|b| w.predicted_error < b.predicted_error)
+                        .is_none_or(|(b, _)| w.predicted_error < b.predicted_error)
                     {
-                        best = Some(w);
+                        best = Some((w, g));
                     }
                 }
                 Err(e) => last_err = Some(e),
@@ -219,12 +222,12 @@ pub(super) fn choose_window_with(
         }
         match (chosen, best) {
             (Some(c), _) => c,
-            (None, Some(w)) => {
+            (None, Some((w, g))) => {
                 let rule = format!(
                     "none of {{0.005, 0.01, 0.02, 0.05}}·T meets 1e-3·μ = {:.2e} (σ = {:.1e}, l = {l}); the least predicted error {:.2e} was taken",
                     target, spec.noise, w.predicted_error
                 );
-                (w, rule)
+                ((w, g), rule)
             }
             (None, None) => {
                 return Err(last_err.unwrap_or_else(|| {
@@ -248,6 +251,7 @@ pub(super) fn choose_window_with(
     // Earlier windows: 0.7 K, 0.49 K, …, 1 and y(0) alone (truncated where they cannot resolve a
     // direction), kept when their predicted error is a small part of the prior's r0.
     let mut all = vec![last.clone()];
+    let mut gains = vec![last_gains];
     let mut stored = last.points * n * p;
     let mut ks = vec![];
     let mut k = last.window * 7 / 10;
@@ -263,15 +267,29 @@ pub(super) fn choose_window_with(
     // The windows are independent: built in parallel (each an SVD least squares, most of
     // this function's time at N = 64), every one the loop below could keep; which are kept is
     // decided in order, as one at a time.
-    let built: Vec<Option<Result<WindowReport>>> = {
+    // A window's gains are kept only where its predicted error would keep it (its storage is
+    // decided below, in order).
+    let useful = |w: &WindowReport| {
+        w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0)
+    };
+    type Built = Option<Result<(WindowReport, Option<WindowGains>)>>;
+    let built: Vec<Built> = {
         use rayon::prelude::*;
         crate::interrupt::parallel(|wk| {
             Ok(ks
                 .par_iter()
                 .map(|&k| {
                     let (window, _, points) = shape(k);
-                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX)
-                        .then(|| wk.run(|| build_with(k, early_floor)))
+                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX).then(
+                        || {
+                            wk.run(|| {
+                                build_with(k, early_floor).map(|(w, g)| {
+                                    let keep = useful(&w);
+                                    (w, keep.then_some(g))
+                                })
+                            })
+                        },
+                    )
                 })
                 .collect())
         })?
@@ -280,11 +298,10 @@ pub(super) fn choose_window_with(
         // The storage cap is checked before the (SVD) work of a window.
         let (window, _, points) = shape(k);
         if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
-            if let Some(Ok(w)) = w {
-                if w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0) {
-                    stored += w.points * n * p;
-                    all.insert(0, w);
-                }
+            if let Some(Ok((w, Some(g)))) = w {
+                stored += w.points * n * p;
+                all.insert(0, w);
+                gains.insert(0, g);
             }
         }
     }
@@ -314,6 +331,7 @@ pub(super) fn choose_window_with(
     // can average) would only replace the prior by noise: then no window at all, and x̂ is the
     // exactly advanced Luenberger x̃.
     let (all, rule) = if last.predicted_error > USEFUL_FRACTION * r0 {
+        gains.clear();
         (
             vec![],
             format!(
@@ -327,18 +345,49 @@ pub(super) fn choose_window_with(
         (all, rule)
     };
     let none = all.is_empty();
-    Ok(WindowChoice {
-        t_c: if none { 0.0 } else { last.t },
-        window: if none { 0 } else { last.window },
-        spacing: if none { 0 } else { last.spacing },
-        points: if none { 0 } else { last.points },
-        noise_gain: last.noise_gain,
-        conditioning: last.conditioning,
-        predicted: last.predicted_error,
-        target,
-        meets: !none && last.predicted_error <= target,
-        rule,
-        all,
-        taylor: model.taylor_order(),
-    })
+    Ok((
+        WindowChoice {
+            t_c: if none { 0.0 } else { last.t },
+            window: if none { 0 } else { last.window },
+            spacing: if none { 0 } else { last.spacing },
+            points: if none { 0 } else { last.points },
+            noise_gain: last.noise_gain,
+            conditioning: last.conditioning,
+            predicted: last.predicted_error,
+            target,
+            meets: !none && last.predicted_error <= target,
+            rule,
+            all,
+            taylor: model.taylor_order(),
+        },
+        gains,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{plant_blocks, tune_with_windows, Bound, ControllerSpec};
+    use nalgebra::DMatrix;
+    use oism_core::finite_time::ErrorModel;
+    use oism_core::StackedPlant;
+
+    /// The windows' gains the tuning hands to the controller are the ones it will look for:
+    /// one per reported window, made by the controller's own error model (so
+    /// `Controller::with_window_gains` computes none of them again).
+    #[test]
+    fn the_tunings_window_gains_match_the_controllers_model() {
+        let (sys, _) = crate::testing::random_system(3, 4, 4, 2, 1, None, -0.5);
+        let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
+        let (g, wg) = tune_with_windows(&sys, &spec, 2.0).unwrap();
+        assert!(!g.windows.is_empty());
+        assert_eq!(wg.len(), g.windows.len());
+        let plant = StackedPlant::new(plant_blocks(&sys)).unwrap();
+        let l = DMatrix::from_row_iterator(sys.n(), sys.p(), g.l_gain.iter().flatten().copied());
+        let key = ErrorModel::new(&plant, &l, spec.dt).unwrap().key();
+        for (w, r) in wg.iter().zip(&g.windows) {
+            assert_eq!(w.model_key(), key);
+            assert_eq!((w.spec.window, w.spec.spacing), (r.window, r.spacing));
+            assert_eq!(w.spec.floor.to_bits(), r.floor.to_bits());
+        }
+    }
 }

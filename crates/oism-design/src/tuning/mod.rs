@@ -84,6 +84,16 @@ impl Grid {
 
 /// Derives the gains (see the module documentation).
 pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gains> {
+    tune_with_windows(sys, spec, horizon).map(|(g, _)| g)
+}
+
+/// [`tune`] with the finite-time windows' gains it computed (for
+/// `Controller::with_window_gains`, which would compute them again).
+pub(super) fn tune_with_windows(
+    sys: &MultiPlant,
+    spec: &ControllerSpec,
+    horizon: f64,
+) -> Result<(Gains, Vec<oism_core::finite_time::WindowGains>)> {
     let (n, l) = (sys.n(), sys.observability_index);
     let injection = spec::validate(spec, horizon)?;
     let mut overridden = vec![];
@@ -105,7 +115,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         bound: spec.bound,
     };
     // The finite-time window (its estimate is used from t_c on).
-    let ft = if injection == InjectionKind::FiniteTime {
+    let (ft, window_gains) = match if injection == InjectionKind::FiniteTime {
         // Â's norm is the envelope's (the same Ã − L C to the bit).
         Some(finite_time::choose_window_with(
             sys,
@@ -120,6 +130,9 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         )?)
     } else {
         None
+    } {
+        Some((w, g)) => (Some(w), g),
+        None => (None, vec![]),
     };
     // The sliding mode's β, then the hierarchy's gains that follow it.
     let q_const = match spec.q {
@@ -170,7 +183,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         c_ahat_l1_norm,
         ..
     } = proj;
-    Ok(Gains {
+    let gains = Gains {
         l_gain: (0..n)
             .map(|i| l_gain.row(i).iter().copied().collect())
             .collect(),
@@ -226,5 +239,6 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         windows: ft.as_ref().map_or_else(Vec::new, |w| w.all.clone()),
         beta_fallback,
         taylor_order: ft.as_ref().map_or(0, |w| w.taylor),
-    })
+    };
+    Ok((gains, window_gains))
 }

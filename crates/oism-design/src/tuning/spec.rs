@@ -4,7 +4,7 @@
 //! of [`ControllerSpec::new`] and the paper's realisation [`ControllerSpec::paper`];
 //! [`ControllerSpec::build`] turns it into a controller.
 use super::sliding::DEFAULT_SWITCHING;
-use super::{tune, Gains};
+use super::Gains;
 use crate::model::MultiPlant;
 use crate::MinMaxDesign;
 use nalgebra::{DMatrix, DVector};
@@ -203,7 +203,7 @@ impl ControllerSpec {
         d: Table,
         horizon: f64,
     ) -> Result<(Controller, Gains)> {
-        let gains = tune(sys, self, horizon)?;
+        let (gains, window_gains) = super::tune_with_windows(sys, self, horizon)?;
         let config = ControllerConfig {
             plants: plant_blocks(sys),
             dt: self.dt,
@@ -256,7 +256,9 @@ impl ControllerSpec {
                 .divergence_limit
                 .unwrap_or(oism_core::DEFAULT_DIVERGENCE_LIMIT),
         };
-        Ok((Controller::new(config)?, gains))
+        // The windows' least squares, done once (the tuning's, checked to match).
+        let c = Controller::with_window_gains(config, window_gains)?;
+        Ok((c, gains))
     }
 
     /// [`Self::build`] with the schedule, d-table and horizon of a min-max design.
