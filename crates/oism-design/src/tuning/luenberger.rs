@@ -4,7 +4,7 @@
 //! eq. (24)); `r_0 = √N μ + |x̃(0)|`; and the envelope **b(t)** `≥ |x − x̃(t)|`, with the bounds
 //! `b_M(t) ≥ sup_{s ≥ t} |M r(s)|` for every M the other gains need (GCA, CÃ^k, CÃ^kÂ,
 //! CÂ^{l+1}, I), tabulated on the grid of [`super::Grid`].
-use super::solvers::{care, lyap, norm2, norm2_lanczos_product, norm2_upper};
+use super::solvers::{care, lyap, norm2, norm2_lanczos_products, norm2_upper};
 use super::spec::{Bound, BoundKind, ControllerSpec};
 use crate::model::MultiPlant;
 use nalgebra::DMatrix;
@@ -246,7 +246,6 @@ fn envelope(
         // Large n̄: ‖M E‖₂ by Lanczos warm-started from the previous grid point's vector (an SVD
         // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
         // parallel with the next power E_{j+1} (they do not depend on it).
-        use rayon::prelude::*;
         // Per M: the Ritz vectors of the last two grid points (the warm start's extrapolation).
         type Starts = (
             Option<nalgebra::DVector<f64>>,
@@ -260,30 +259,37 @@ fn envelope(
             let (next, col) = rayon::join(
                 || (j < ng).then(|| &e * &step),
                 || {
-                    mats.par_iter()
-                        .zip(starts.par_iter_mut())
-                        .zip(identity.par_iter())
-                        .map(|((m, st), &id)| {
-                            if id {
-                                norm2_upper(&e)
-                            } else if m.nrows() == 1 {
-                                crate::linalg::safe_norm(&(m * &e))
-                            } else {
-                                let (cur, prev) = st;
-                                let mut s0 = match (cur.as_ref(), prev.as_ref()) {
-                                    (Some(c), Some(p)) => {
-                                        let sg = if c.dot(p) < 0.0 { -1.0 } else { 1.0 };
-                                        Some(c * 2.0 - p * sg)
-                                    }
-                                    (c, _) => c.cloned(),
-                                };
-                                let v = norm2_lanczos_product(m, &e, &mut s0);
-                                *prev = cur.take();
-                                *cur = s0;
-                                v
-                            }
-                        })
-                        .collect::<Vec<f64>>()
+                    // The wide M's in one lockstep Lanczos batch (one pass over E per step for
+                    // all of them), each from the extrapolation of its last two Ritz vectors.
+                    let mut col = vec![0.0; mats.len()];
+                    let mut wide = vec![];
+                    let mut s0s = vec![];
+                    for (k, (m, &id)) in mats.iter().zip(&identity).enumerate() {
+                        if id {
+                            col[k] = norm2_upper(&e);
+                        } else if m.nrows() == 1 {
+                            col[k] = crate::linalg::safe_norm(&(m * &e));
+                        } else {
+                            let (cur, prev) = &starts[k];
+                            s0s.push(match (cur.as_ref(), prev.as_ref()) {
+                                (Some(c), Some(p)) => {
+                                    let sg = if c.dot(p) < 0.0 { -1.0 } else { 1.0 };
+                                    Some(c * 2.0 - p * sg)
+                                }
+                                (c, _) => c.cloned(),
+                            });
+                            wide.push(k);
+                        }
+                    }
+                    let ms: Vec<&DMatrix<f64>> = wide.iter().map(|&k| &mats[k]).collect();
+                    let vals = norm2_lanczos_products(&ms, &e, &mut s0s);
+                    for ((&k, v), s0) in wide.iter().zip(vals).zip(s0s) {
+                        let (cur, prev) = &mut starts[k];
+                        *prev = cur.take();
+                        *cur = s0;
+                        col[k] = v;
+                    }
+                    col
                 },
             );
             for (k, v) in col.into_iter().enumerate() {

@@ -329,23 +329,66 @@ fn lanczos_gram(
     start: &mut Option<DVector<f64>>,
     tol: f64,
 ) -> Option<(f64, f64)> {
-    let mut q0 = match start.take() {
-        Some(v) if v.len() == dim && v.norm() > 0.0 => v,
-        // A deterministic start with no special direction.
-        _ => DVector::from_fn(dim, |i, _| 1.0 + 0.1 * ((i * 37 % 11) as f64)),
-    };
-    q0 /= q0.norm();
-    let mut basis: Vec<DVector<f64>> = vec![q0];
-    let (mut alpha, mut beta) = (Vec::<f64>::new(), Vec::<f64>::new());
-    let mut w = DVector::<f64>::zeros(dim);
-    for j in 0..dim {
-        apply(&basis[j], &mut w);
-        let a = basis[j].dot(&w);
+    let mut run = LanczosRun::new(dim, start.take(), tol);
+    loop {
+        let (v, w) = run.operands();
+        apply(v, w);
+        if let Some(done) = run.feed() {
+            *start = run.ritz.take();
+            return done;
+        }
+    }
+}
+
+/// One run of [`lanczos_gram`] driven from outside, so that several runs can share their
+/// operator's passes over memory ([`norm2_lanczos_products`]): the operator is applied to
+/// the first of [`Self::operands`] into the second, then [`Self::feed`] takes one step.
+struct LanczosRun {
+    dim: usize,
+    tol: f64,
+    basis: Vec<DVector<f64>>,
+    alpha: Vec<f64>,
+    beta: Vec<f64>,
+    w: DVector<f64>,
+    /// The top Ritz vector once converged.
+    ritz: Option<DVector<f64>>,
+}
+
+impl LanczosRun {
+    fn new(dim: usize, start: Option<DVector<f64>>, tol: f64) -> Self {
+        let mut q0 = match start {
+            Some(v) if v.len() == dim && v.norm() > 0.0 => v,
+            // A deterministic start with no special direction.
+            _ => DVector::from_fn(dim, |i, _| 1.0 + 0.1 * ((i * 37 % 11) as f64)),
+        };
+        q0 /= q0.norm();
+        LanczosRun {
+            dim,
+            tol,
+            basis: vec![q0],
+            alpha: vec![],
+            beta: vec![],
+            w: DVector::<f64>::zeros(dim),
+            ritz: None,
+        }
+    }
+
+    /// The vector to apply the operator to, and where its product goes.
+    fn operands(&mut self) -> (&DVector<f64>, &mut DVector<f64>) {
+        (self.basis.last().expect("a basis vector"), &mut self.w)
+    }
+
+    /// One Lanczos step on the product: None to go on, else the result (None: no convergence).
+    fn feed(&mut self) -> Option<Option<(f64, f64)>> {
+        let (dim, w) = (self.dim, &mut self.w);
+        let (basis, alpha, beta) = (&mut self.basis, &mut self.alpha, &mut self.beta);
+        let j = basis.len() - 1;
+        let a = basis[j].dot(w);
         alpha.push(a);
         // Full reorthogonalisation (twice is enough): also removes α q_j and β q_{j−1}.
         for _ in 0..2 {
-            for q in &basis {
-                let h = q.dot(&w);
+            for q in basis.iter() {
+                let h = q.dot(w);
                 w.axpy(-h, q, 1.0);
             }
         }
@@ -365,24 +408,237 @@ fn lanczos_gram(
         let top = eig.eigenvalues.imax();
         let theta = eig.eigenvalues[top];
         let resid = b * eig.eigenvectors[(k - 1, top)].abs();
-        if theta > 0.0 && (resid <= tol * theta || b <= 1e-15 * theta || k == dim) {
+        if theta > 0.0 && (resid <= self.tol * theta || b <= 1e-15 * theta || k == dim) {
             let mut y = DVector::<f64>::zeros(dim);
             for (i, q) in basis.iter().enumerate() {
                 y.axpy(eig.eigenvectors[(i, top)], q, 1.0);
             }
-            *start = Some(y);
-            return Some((theta, resid));
+            self.ritz = Some(y);
+            return Some(Some((theta, resid)));
         }
         if theta <= 0.0 && b == 0.0 {
-            return Some((0.0, 0.0)); // X = 0 along the whole Krylov space from a generic start
+            return Some(Some((0.0, 0.0))); // X = 0 along the whole Krylov space from a generic start
         }
         if k == dim || !(b.is_finite() && b > 0.0) {
-            break;
+            return Some(None);
         }
         beta.push(b);
-        basis.push(&w / b);
+        basis.push(&*w / b);
+        None
     }
-    None
+}
+
+/// [`norm2_lanczos_product`] of several wide M with one square E, the runs in lockstep so
+/// that each pass over E serves all of them (E is read once per step instead of once per M
+/// and step; the arithmetic of each run is [`norm2_lanczos_product`]'s to the bit).
+pub(super) fn norm2_lanczos_products(
+    ms: &[&DMatrix<f64>],
+    e: &DMatrix<f64>,
+    starts: &mut [Option<DVector<f64>>],
+) -> Vec<f64> {
+    let n = e.nrows();
+    let mut out = vec![0.0; ms.len()];
+    if ms.iter().any(|m| m.nrows() > n || m.ncols() != n) || !crate::linalg::all_finite(e) {
+        for ((m, st), o) in ms.iter().zip(starts.iter_mut()).zip(&mut out) {
+            *o = norm2_lanczos_product(m, e, st);
+        }
+        return out;
+    }
+    let mut runs: Runs = ms
+        .iter()
+        .zip(starts.iter_mut())
+        .enumerate()
+        .filter(|(_, (m, _))| m.nrows() > 0)
+        .map(|(k, (m, st))| {
+            let run = LanczosRun::new(m.nrows(), st.take(), 1e-10);
+            (k, run, DVector::zeros(n), DVector::zeros(n))
+        })
+        .collect();
+    let arch = pulp::Arch::new();
+    while !runs.is_empty() {
+        arch.dispatch(Pass {
+            ms,
+            e,
+            runs: &mut runs,
+        });
+        runs.retain_mut(|(k, run, _, _)| match run.feed() {
+            None => true,
+            Some(done) => {
+                starts[*k] = run.ritz.take();
+                out[*k] = done.map_or_else(|| norm2(&(ms[*k] * e)), |(t, r)| (t + r).sqrt());
+                false
+            }
+        });
+    }
+    out
+}
+
+/// The runs still going: (index in ms, run, M' v, E E' M' v).
+type Runs = Vec<(usize, LanczosRun, DVector<f64>, DVector<f64>)>;
+
+/// One lockstep step of [`norm2_lanczos_products`]: every run's operator product, under
+/// pulp's run-time target features (AVX2/AVX-512 where present), with the same operations
+/// as nalgebra's gemv_tr, dot, axpy and gemv lane by lane (no FMA), so the same bits.
+struct Pass<'a> {
+    ms: &'a [&'a DMatrix<f64>],
+    e: &'a DMatrix<f64>,
+    runs: &'a mut Runs,
+}
+
+impl pulp::WithSimd for Pass<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let Pass { ms, e, runs } = self;
+        for (k, run, t1, t2) in runs.iter_mut() {
+            let v = run.operands().0.as_slice();
+            let m = ms[*k];
+            // Four columns' dots at once (independent sums: no wait on one add chain).
+            let cols: Vec<&[f64]> = (0..m.ncols()).map(|j| col_slice(m, j)).collect();
+            dots(simd, v, &cols, t1.as_mut_slice());
+            t2.fill(0.0);
+        }
+        let mut d = vec![0.0; runs.len()];
+        let (t1s, mut t2s): (Vec<&[f64]>, Vec<&mut [f64]>) = runs
+            .iter_mut()
+            .map(|(_, _, t1, t2)| (t1.as_slice(), t2.as_mut_slice()))
+            .unzip();
+        for j in 0..e.ncols() {
+            let c = col_slice(e, j);
+            dots(simd, c, &t1s, &mut d);
+            for (t2, &dk) in t2s.iter_mut().zip(&d) {
+                axpy(dk, c, t2);
+            }
+        }
+        for (k, run, _, t2) in runs.iter_mut() {
+            let w = run.operands().1.as_mut_slice();
+            let m = ms[*k];
+            for (j, (col, &x)) in m.column_iter().zip(t2.iter()).enumerate() {
+                if j == 0 {
+                    w.iter_mut()
+                        .zip(col.as_slice())
+                        .for_each(|(y, c)| *y = c * x);
+                } else {
+                    axpy(x, col.as_slice(), w);
+                }
+            }
+        }
+    }
+}
+
+/// nalgebra's `dot` of two column vectors on slices: eight running sums, combined as it does,
+/// then the remainder; the same roundings, so the same bits (and vectorisable lane by lane).
+#[inline(always)]
+fn dot_nalgebra(x: &[f64], y: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        let (a, b): (&[f64; 8], &[f64; 8]) = (a.try_into().unwrap(), b.try_into().unwrap());
+        acc = std::array::from_fn(|l| acc[l] + a[l] * b[l]);
+    }
+    let mut res = 0.0;
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    for (a, b) in xr.iter().zip(yr) {
+        res += a * b;
+    }
+    res
+}
+
+/// [`dot_nalgebra`] with its eight running sums in SIMD registers (lane i of register r is
+/// sum r·L + i): the same operations, so the same bits.
+#[inline(always)]
+fn dot_simd<S: pulp::Simd>(simd: S, x: &[f64], y: &[f64]) -> f64 {
+    let lanes = S::F64_LANES;
+    if lanes > 8 || 8 % lanes != 0 || x.len() != y.len() {
+        return dot_nalgebra(x, y);
+    }
+    let (g, full) = (8 / lanes, x.len() / 8 * 8);
+    let (xs, _) = S::as_simd_f64s(&x[..full]);
+    let (ys, _) = S::as_simd_f64s(&y[..full]);
+    let mut acc = [simd.splat_f64s(0.0); 8];
+    for (a, b) in xs.chunks_exact(g).zip(ys.chunks_exact(g)) {
+        for r in 0..g {
+            acc[r] = simd.add_f64s(acc[r], simd.mul_f64s(a[r], b[r]));
+        }
+    }
+    let acc: &[f64] = pulp::bytemuck::cast_slice(&acc[..g]);
+    let mut res = 0.0;
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    for (a, b) in x[full..].iter().zip(&y[full..]) {
+        res += a * b;
+    }
+    res
+}
+
+/// Column j of a matrix as a slice.
+#[inline(always)]
+fn col_slice(m: &DMatrix<f64>, j: usize) -> &[f64] {
+    let r = m.nrows();
+    &m.as_slice()[j * r..(j + 1) * r]
+}
+
+/// `out[k] = dot_simd(x, ys[k])` for every k, up to four at once (each its own sums, in
+/// [`dot_simd`]'s order: the same bits; a product `x_i y_i` is `y_i x_i` to the bit).
+#[inline(always)]
+fn dots<S: pulp::Simd>(simd: S, x: &[f64], ys: &[&[f64]], out: &mut [f64]) {
+    let lanes = S::F64_LANES;
+    if lanes > 8 || 8 % lanes != 0 || ys.iter().any(|y| y.len() != x.len()) {
+        for (o, y) in out.iter_mut().zip(ys) {
+            *o = dot_nalgebra(x, y);
+        }
+        return;
+    }
+    for (o, y) in out.chunks_mut(4).zip(ys.chunks(4)) {
+        match y.len() {
+            4 => o.copy_from_slice(&dots_k::<S, 4>(simd, x, [y[0], y[1], y[2], y[3]])),
+            3 => o.copy_from_slice(&dots_k::<S, 3>(simd, x, [y[0], y[1], y[2]])),
+            2 => o.copy_from_slice(&dots_k::<S, 2>(simd, x, [y[0], y[1]])),
+            _ => o[0] = dot_simd(simd, x, y[0]),
+        }
+    }
+}
+
+/// K of [`dots`] in one pass over x.
+#[inline(always)]
+fn dots_k<S: pulp::Simd, const K: usize>(simd: S, x: &[f64], ys: [&[f64]; K]) -> [f64; K] {
+    let (g, full) = (8 / S::F64_LANES, x.len() / 8 * 8);
+    let (xs, _) = S::as_simd_f64s(&x[..full]);
+    let yv: [&[S::f64s]; K] = std::array::from_fn(|k| S::as_simd_f64s(&ys[k][..full]).0);
+    let mut acc = [[simd.splat_f64s(0.0); 8]; K];
+    for (b, a) in xs.chunks_exact(g).enumerate() {
+        for k in 0..K {
+            for r in 0..g {
+                acc[k][r] = simd.add_f64s(acc[k][r], simd.mul_f64s(a[r], yv[k][b * g + r]));
+            }
+        }
+    }
+    std::array::from_fn(|k| {
+        let a: &[f64] = pulp::bytemuck::cast_slice(&acc[k][..g]);
+        let mut res = 0.0;
+        res += a[0] + a[4];
+        res += a[1] + a[5];
+        res += a[2] + a[6];
+        res += a[3] + a[7];
+        for (p, q) in x[full..].iter().zip(&ys[k][full..]) {
+            res += p * q;
+        }
+        res
+    })
+}
+
+/// nalgebra's `y.axpy(a, x, 1.0)` on slices (`y = a x + y`, its products by 1 being exact).
+#[inline(always)]
+fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi = a * xi + *yi;
+    }
 }
 
 /// σ_min/σ_max over the min(rows, cols) singular values (0 for a zero or empty matrix).
@@ -485,6 +741,34 @@ mod tests {
                 v2 >= exact2 * (1.0 - 1e-14) && v2 <= exact2 * (1.0 + 1e-10),
                 "{k} warm"
             );
+        }
+    }
+
+    #[test]
+    fn the_lockstep_products_are_the_single_runs_to_the_bit() {
+        // Five wide M (the batch of four and one), n not a multiple of 8, cold then warm
+        // starts, and a zero-row M: values and Ritz vectors equal bit for bit.
+        let n = 67;
+        let ms: Vec<DMatrix<f64>> = [30usize, 41, 8, 67, 13, 0]
+            .iter()
+            .enumerate()
+            .map(|(k, &r)| rand_mat(40 + k as u64, r, n))
+            .collect();
+        let refs: Vec<&DMatrix<f64>> = ms.iter().collect();
+        let mut single: Vec<Option<DVector<f64>>> = vec![None; ms.len()];
+        let mut batch = single.clone();
+        for step in 0..3 {
+            let e = rand_mat(50 + step, n, n) * (1.0 + step as f64);
+            let want: Vec<f64> = ms
+                .iter()
+                .zip(single.iter_mut())
+                .map(|(m, st)| norm2_lanczos_product(m, &e, st))
+                .collect();
+            let got = norm2_lanczos_products(&refs, &e, &mut batch);
+            for k in 0..ms.len() {
+                assert_eq!(got[k].to_bits(), want[k].to_bits(), "step {step}, M {k}");
+                assert_eq!(batch[k], single[k], "step {step}, M {k} start");
+            }
         }
     }
 
