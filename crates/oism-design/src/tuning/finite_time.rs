@@ -100,22 +100,27 @@ pub fn choose_window(
     l: usize,
     overridden: &mut Vec<String>,
 ) -> Result<WindowChoice> {
-    choose_window_with(sys, l_gain, spec, horizon, b, r0, l, None, overridden).map(|(w, _)| w)
+    let job = || Ok(());
+    let view = |_: &()| (b.clone(), None);
+    choose_window_with(sys, l_gain, spec, horizon, job, view, r0, l, overridden)
+        .map(|(_, (w, _))| w)
 }
 
-/// [`choose_window`] given ‖Ã − L C‖₂ where the caller has it (one SVD of n̄×n̄ less), with
-/// the gains of the chosen windows (for the controller, which would compute them again).
-pub(super) fn choose_window_with(
+/// [`choose_window`] with the bound b(t) (and ‖Ã − L C‖₂ where the caller has it: one SVD of
+/// n̄×n̄ less) from `job`, which runs alongside the last window's least squares (it needs
+/// neither: the tuning's envelope), with the gains of the chosen windows (for the
+/// controller, which would compute them again).
+pub(super) fn choose_window_with<T: Send>(
     sys: &MultiPlant,
     l_gain: &DMatrix<f64>,
     spec: &ControllerSpec,
     horizon: f64,
-    b: &Profile,
+    job: impl FnOnce() -> Result<T> + Send,
+    view: impl Fn(&T) -> (Profile, Option<f64>),
     r0: f64,
     l: usize,
-    ahat_norm: Option<f64>,
     overridden: &mut Vec<String>,
-) -> Result<(WindowChoice, Vec<WindowGains>)> {
+) -> Result<(T, (WindowChoice, Vec<WindowGains>))> {
     use oism_core::finite_time::{ErrorModel, Window};
     let model = ErrorModel::new(sys.stacked(), l_gain, spec.dt)?;
     let (n, p) = (sys.n(), sys.p());
@@ -182,63 +187,74 @@ pub(super) fn choose_window_with(
         Ok((w, g))
     };
     let steps = |t: f64| ((t / dt).round() as usize).max(1);
-    let ((last, last_gains), rule) = if let Some(t) = spec.t_c {
-        if !(t.is_finite() && t > 0.0 && t < horizon) {
-            return Err(Error::value(
-                "t_c",
-                format!("{t} must be finite, > 0 and below the horizon {horizon}"),
-            ));
-        }
-        overridden.push("t_c".into());
-        (build(steps(t))?, format!("given ({t} s)"))
-    } else {
-        let mut best: Option<(WindowReport, WindowGains)> = None;
-        let mut last_err = None;
-        let mut chosen = None;
-        for frac in [0.005, 0.01, 0.02, 0.05] {
-            let k = steps(frac * horizon);
-            if (k as f64) * dt >= horizon {
-                continue;
+    let given = &mut *overridden;
+    let select = || -> Result<((WindowReport, WindowGains), String)> {
+        Ok(if let Some(t) = spec.t_c {
+            if !(t.is_finite() && t > 0.0 && t < horizon) {
+                return Err(Error::value(
+                    "t_c",
+                    format!("{t} must be finite, > 0 and below the horizon {horizon}"),
+                ));
             }
-            match build(k) {
-                Ok((w, g)) if w.predicted_error <= target => {
-                    let rule = format!(
-                        "the shortest of {{0.005, 0.01, 0.02, 0.05}}·T whose predicted error {:.2e} <= 1e-3·μ (σ = {:.1e}, l = {l})",
-                        w.predicted_error, spec.noise
-                    );
-                    chosen = Some(((w, g), rule));
-                    break;
+            given.push("t_c".into());
+            (build(steps(t))?, format!("given ({t} s)"))
+        } else {
+            let mut best: Option<(WindowReport, WindowGains)> = None;
+            let mut last_err = None;
+            let mut chosen = None;
+            for frac in [0.005, 0.01, 0.02, 0.05] {
+                let k = steps(frac * horizon);
+                if (k as f64) * dt >= horizon {
+                    continue;
                 }
-                Ok((w, g)) => {
-                    if best
-                        .as_ref()
-                        .is_none_or(|(b, _)| w.predicted_error < b.predicted_error)
-                    {
-                        best = Some((w, g));
+                match build(k) {
+                    Ok((w, g)) if w.predicted_error <= target => {
+                        let rule = format!(
+                            "the shortest of {{0.005, 0.01, 0.02, 0.05}}·T whose predicted error {:.2e} <= 1e-3·μ (σ = {:.1e}, l = {l})",
+                            w.predicted_error, spec.noise
+                        );
+                        chosen = Some(((w, g), rule));
+                        break;
                     }
+                    Ok((w, g)) => {
+                        if best
+                            .as_ref()
+                            .is_none_or(|(b, _)| w.predicted_error < b.predicted_error)
+                        {
+                            best = Some((w, g));
+                        }
+                    }
+                    Err(e) => last_err = Some(e),
                 }
-                Err(e) => last_err = Some(e),
             }
-        }
-        match (chosen, best) {
-            (Some(c), _) => c,
-            (None, Some((w, g))) => {
-                let rule = format!(
-                    "none of {{0.005, 0.01, 0.02, 0.05}}·T meets 1e-3·μ = {:.2e} (σ = {:.1e}, l = {l}); the least predicted error {:.2e} was taken",
-                    target, spec.noise, w.predicted_error
-                );
-                ((w, g), rule)
+            match (chosen, best) {
+                (Some(c), _) => c,
+                (None, Some((w, g))) => {
+                    let rule = format!(
+                        "none of {{0.005, 0.01, 0.02, 0.05}}·T meets 1e-3·μ = {:.2e} (σ = {:.1e}, l = {l}); the least predicted error {:.2e} was taken",
+                        target, spec.noise, w.predicted_error
+                    );
+                    ((w, g), rule)
+                }
+                (None, None) => {
+                    return Err(last_err.unwrap_or_else(|| {
+                        Error::value(
+                            "t_c",
+                            format!("the horizon {horizon} is too short for a window of {min_points} points at dt = {dt}"),
+                        )
+                    }))
+                }
             }
-            (None, None) => {
-                return Err(last_err.unwrap_or_else(|| {
-                    Error::value(
-                        "t_c",
-                        format!("the horizon {horizon} is too short for a window of {min_points} points at dt = {dt}"),
-                    )
-                }))
-            }
-        }
+        })
     };
+    // Both at once, each task polling for an interrupt; the envelope's error first (its order
+    // when one ran after the other).
+    let (bounds, selected) =
+        crate::interrupt::parallel(|wk| Ok(rayon::join(|| wk.run(job), || wk.run(select))))?;
+    let bounds = bounds?;
+    let ((last, last_gains), rule) = selected?;
+    let (b, ahat_norm) = view(&bounds);
+    let b = &b;
     if last.t >= horizon {
         return Err(Error::value(
             "t_c",
@@ -346,21 +362,24 @@ pub(super) fn choose_window_with(
     };
     let none = all.is_empty();
     Ok((
-        WindowChoice {
-            t_c: if none { 0.0 } else { last.t },
-            window: if none { 0 } else { last.window },
-            spacing: if none { 0 } else { last.spacing },
-            points: if none { 0 } else { last.points },
-            noise_gain: last.noise_gain,
-            conditioning: last.conditioning,
-            predicted: last.predicted_error,
-            target,
-            meets: !none && last.predicted_error <= target,
-            rule,
-            all,
-            taylor: model.taylor_order(),
-        },
-        gains,
+        bounds,
+        (
+            WindowChoice {
+                t_c: if none { 0.0 } else { last.t },
+                window: if none { 0 } else { last.window },
+                spacing: if none { 0 } else { last.spacing },
+                points: if none { 0 } else { last.points },
+                noise_gain: last.noise_gain,
+                conditioning: last.conditioning,
+                predicted: last.predicted_error,
+                target,
+                meets: !none && last.predicted_error <= target,
+                rule,
+                all,
+                taylor: model.taylor_order(),
+            },
+            gains,
+        ),
     ))
 }
 

@@ -106,33 +106,32 @@ pub(super) fn tune_with_windows(
     let q_max = (0..=ng)
         .map(|i| spec.q.eval(i as f64 * h))
         .fold(0.0, f64::max);
-    let bounds = luenberger::bounds(sys, &ahat, &proj, spec, kappa, eta, r0, (h, ng))?;
+    let bounds_job = || luenberger::bounds(sys, &ahat, &proj, spec, kappa, eta, r0, (h, ng));
+    // The finite-time window (its estimate is used from t_c on); the longest window's least
+    // squares alongside the envelope. Â's norm is the envelope's (the same Ã − L C to the bit).
+    let (bounds, ft, window_gains) = if injection == InjectionKind::FiniteTime {
+        let view = |b: &luenberger::Bounds| (b.b.clone(), b.ahat_norm);
+        let (bounds, (w, g)) = finite_time::choose_window_with(
+            sys,
+            &l_gain,
+            spec,
+            horizon,
+            bounds_job,
+            view,
+            r0,
+            l,
+            &mut overridden,
+        )?;
+        (bounds, Some(w), g)
+    } else {
+        (bounds_job()?, None, vec![])
+    };
     let grid = Grid {
         h,
         ng,
         eta,
         time_varying_gains: spec.time_varying_gains,
         bound: spec.bound,
-    };
-    // The finite-time window (its estimate is used from t_c on).
-    let (ft, window_gains) = match if injection == InjectionKind::FiniteTime {
-        // Â's norm is the envelope's (the same Ã − L C to the bit).
-        Some(finite_time::choose_window_with(
-            sys,
-            &l_gain,
-            spec,
-            horizon,
-            &bounds.b,
-            r0,
-            l,
-            bounds.ahat_norm,
-            &mut overridden,
-        )?)
-    } else {
-        None
-    } {
-        Some((w, g)) => (Some(w), g),
-        None => (None, vec![]),
     };
     // The sliding mode's β, then the hierarchy's gains that follow it.
     let q_const = match spec.q {

@@ -21,7 +21,12 @@ pub fn lyap(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
         lyap_smith(a, q)?
     };
     let x = (&x + x.transpose()) * 0.5;
-    let res = (a * &x + &x * a.transpose() + q).norm();
+    let res = if n >= 64 {
+        let (ax, xa) = rayon::join(|| a * &x, || &x * a.transpose());
+        (ax + xa + q).norm()
+    } else {
+        (a * &x + &x * a.transpose() + q).norm()
+    };
     let scale = (a.norm() * x.norm() + q.norm()).max(f64::MIN_POSITIVE);
     if res.is_nan() || res > 1e-8 * scale {
         return Err(Error::design(format!(
@@ -63,13 +68,19 @@ fn lyap_smith(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     let mut u = &s * (a + &id * p);
     let mut x = (&s * q * s.transpose()) * (2.0 * p);
     for _ in 0..100 {
-        let inc = &u * &x * u.transpose();
+        // U X U' and the next U² are independent: on two cores at once from n = 64 on (the
+        // same products, so the same bits; the last U² is wasted).
+        let (inc, u2) = if n >= 64 {
+            rayon::join(|| &u * &x * u.transpose(), || &u * &u)
+        } else {
+            (&u * &x * u.transpose(), DMatrix::zeros(0, 0))
+        };
         let done = inc.norm() <= 1e-15 * x.norm();
         x += inc;
         if done {
             return Ok(x);
         }
-        u = &u * &u;
+        u = if n >= 64 { u2 } else { &u * &u };
         if !u.iter().all(|v| v.is_finite()) {
             break;
         }
