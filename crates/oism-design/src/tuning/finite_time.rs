@@ -125,7 +125,9 @@ pub(super) fn choose_window_with<T: Send>(
     let model = ErrorModel::new(sys.stacked(), l_gain, spec.dt)?;
     let (n, p) = (sys.n(), sys.p());
     let dt = spec.dt;
-    let floor = r0 * norm2(&sys.c) * (MODEL_FLOOR * (dt / 1e-4).powi(2)).max(1e-14);
+    // ‖C‖₂ once (an SVD): the floor's and the residual checks'.
+    let c_norm = norm2(&sys.c);
+    let floor = r0 * c_norm * (MODEL_FLOOR * (dt / 1e-4).powi(2)).max(1e-14);
     let sigma = (spec.noise * spec.noise + floor * floor).sqrt();
     let target = 1e-3 * spec.mu.max(f64::MIN_POSITIVE);
     let max_points = (WINDOW_STORAGE_MAX / (n * p).max(1)).clamp(2, 101);
@@ -325,7 +327,6 @@ pub(super) fn choose_window_with<T: Send>(
     // ESTIMATE_MARGIN·e_i·G (what β covers), so the output residual stays below ‖C‖ times that
     // plus the noise (6σ per output).
     let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), ahat_norm, last.t);
-    let c_norm = norm2(&sys.c);
     for w in &mut all {
         // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error. The
         // floor CHECK_FLOOR·r0 keeps the run-time checks to gross contradictions (model error):

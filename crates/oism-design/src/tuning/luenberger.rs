@@ -20,6 +20,9 @@ pub(super) fn gain(
     let (n, p) = (sys.n(), sys.p());
     let at = &sys.a_tilde;
     let c = &sys.c;
+    // The Newton–Kleinman solution from the plants' gains is checked stabilising by Â's own
+    // eigenvalues (which the poles need anyway): one n̄×n̄ eigendecomposition instead of two.
+    let mut unchecked = false;
     let l_gain = match &spec.l_gain {
         Some(lg) => {
             crate::linalg::check_shape("l_gain", lg, n, p)?;
@@ -35,18 +38,35 @@ pub(super) fn gain(
             // this solve's time at N = 64). Both converge to the one stabilising solution;
             // the sign function is the fallback where the plants' gains do not stabilise Ã.
             let pp = match (n >= 64).then(|| per_plant_gain(sys)).flatten() {
-                Some(k0) => super::solvers::care_from(&a, &b, &q, &r, k0)
-                    .or_else(|_| care(&a, &b, &q, &r))?,
+                Some(k0) => match super::solvers::care_from_unchecked(&a, &b, &q, &r, k0) {
+                    Ok(x) => {
+                        unchecked = true;
+                        x
+                    }
+                    Err(_) => care(&a, &b, &q, &r)?,
+                },
                 None => care(&a, &b, &q, &r)?,
             };
             &pp * c.transpose()
         }
     };
-    let ahat = at - &l_gain * c;
-    let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(&ahat)
-        .map(|z| z.iter().map(|z| z.re).collect())
-        .unwrap_or_else(|| vec![f64::NAN; n]);
-    poles.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
+    let poles_of = |l_gain: &DMatrix<f64>| {
+        let ahat = at - l_gain * c;
+        let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(&ahat)
+            .map(|z| z.iter().map(|z| z.re).collect())
+            .unwrap_or_else(|| vec![f64::NAN; n]);
+        poles.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
+        (ahat, poles)
+    };
+    let (mut ahat, mut poles) = poles_of(&l_gain);
+    let mut l_gain = l_gain;
+    if unchecked && (poles[0].is_nan() || poles[0] >= 0.0) {
+        // Not the stabilising solution: the generic CARE, as where its own check failed.
+        let (a, b) = (at.transpose(), c.transpose());
+        let pp = care(&a, &b, &DMatrix::identity(n, n), &DMatrix::identity(p, p))?;
+        l_gain = &pp * c.transpose();
+        (ahat, poles) = poles_of(&l_gain);
+    }
     if poles[0].is_nan() || poles[0] >= 0.0 {
         return Err(Error::value(
             "l_gain",

@@ -120,12 +120,13 @@ pub fn care(
             b.transpose() * winv
         }
     };
-    newton_kleinman(a, b, q, r, &rinv, k0)
+    newton_kleinman(a, b, q, r, &rinv, k0, true)
 }
 
 /// The CARE's stabilising solution by Newton–Kleinman from a gain `k0` with `A − B k0`
 /// Hurwitz (see [`care`]); an error where a Lyapunov solve fails (`k0` not stabilising) or
-/// the result does not check.
+/// the result does not check (the tuning uses [`care_from_unchecked`]).
+#[cfg(test)]
 pub(super) fn care_from(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -137,7 +138,23 @@ pub(super) fn care_from(
         .clone()
         .try_inverse()
         .ok_or_else(|| Error::design("CARE: R is singular"))?;
-    newton_kleinman(a, b, q, r, &rinv, k0)
+    newton_kleinman(a, b, q, r, &rinv, k0, true)
+}
+
+/// [`care_from`] without the final check that `A − B R⁻¹B'X` is Hurwitz (an n×n
+/// eigendecomposition): for a caller that checks the closed loop's eigenvalues itself.
+pub(super) fn care_from_unchecked(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    k0: DMatrix<f64>,
+) -> Result<DMatrix<f64>> {
+    let rinv = r
+        .clone()
+        .try_inverse()
+        .ok_or_else(|| Error::design("CARE: R is singular"))?;
+    newton_kleinman(a, b, q, r, &rinv, k0, false)
 }
 
 fn newton_kleinman(
@@ -147,6 +164,7 @@ fn newton_kleinman(
     r: &DMatrix<f64>,
     rinv: &DMatrix<f64>,
     k0: DMatrix<f64>,
+    stable_check: bool,
 ) -> Result<DMatrix<f64>> {
     let mut k = k0;
     let mut x_prev: Option<DMatrix<f64>> = None;
@@ -158,13 +176,13 @@ fn newton_kleinman(
         k = rinv * b.transpose() * &x;
         if let Some(xp) = &x_prev {
             if (&x - xp).norm() <= 1e-12 * x.norm().max(1.0) {
-                return check_care(a, b, q, rinv, x);
+                return check_care(a, b, q, rinv, x, stable_check);
             }
         }
         x_prev = Some(x);
     }
     match x_prev {
-        Some(x) => check_care(a, b, q, rinv, x),
+        Some(x) => check_care(a, b, q, rinv, x, stable_check),
         None => Err(Error::design("CARE: no iterate")),
     }
 }
@@ -226,6 +244,7 @@ fn check_care(
     q: &DMatrix<f64>,
     rinv: &DMatrix<f64>,
     x: DMatrix<f64>,
+    stable_check: bool,
 ) -> Result<DMatrix<f64>> {
     let s = b * rinv * b.transpose();
     let res = (a.transpose() * &x + &x * a - &x * &s * &x + q).norm();
@@ -236,6 +255,9 @@ fn check_care(
             "CARE: relative residual {:.3e}",
             res / scale
         )));
+    }
+    if !stable_check {
+        return Ok(x);
     }
     let acl = a - &s * &x;
     let worst = crate::linalg::complex_eigenvalues(&acl)
