@@ -666,11 +666,12 @@ fn dots_k<S: pulp::Simd, const K: usize>(simd: S, x: &[f64], ys: [&[f64]; K]) ->
     })
 }
 
-/// nalgebra's `y.axpy(a, x, 1.0)` on slices (`y = a x + y`, its products by 1 being exact).
+/// nalgebra's `y.axpy(a, x, 1.0)` on slices (`y = a x + y`, its products by 1 being exact;
+/// the sum's order does not change its rounding).
 #[inline(always)]
 fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
     for (yi, xi) in y.iter_mut().zip(x) {
-        *yi = a * xi + *yi;
+        *yi += a * xi;
     }
 }
 
