@@ -8,6 +8,7 @@ use super::solvers::{norm2, norm2_upper};
 use super::spec::ControllerSpec;
 use crate::model::MultiPlant;
 use nalgebra::DMatrix;
+use oism_core::finite_time::WindowGains;
 use oism_core::{Error, Profile, Result};
 
 /// The chosen windows of the finite-time observer.
@@ -99,26 +100,34 @@ pub fn choose_window(
     l: usize,
     overridden: &mut Vec<String>,
 ) -> Result<WindowChoice> {
-    choose_window_with(sys, l_gain, spec, horizon, b, r0, l, None, overridden)
+    let job = || Ok(());
+    let view = |_: &()| (b.clone(), None);
+    choose_window_with(sys, l_gain, spec, horizon, job, view, r0, l, overridden)
+        .map(|(_, (w, _))| w)
 }
 
-/// [`choose_window`] given ‖Ã − L C‖₂ where the caller has it (one SVD of n̄×n̄ less).
-pub(super) fn choose_window_with(
+/// [`choose_window`] with the bound b(t) (and ‖Ã − L C‖₂ where the caller has it: one SVD of
+/// n̄×n̄ less) from `job`, which runs alongside the last window's least squares (it needs
+/// neither: the tuning's envelope), with the gains of the chosen windows (for the
+/// controller, which would compute them again).
+pub(super) fn choose_window_with<T: Send>(
     sys: &MultiPlant,
     l_gain: &DMatrix<f64>,
     spec: &ControllerSpec,
     horizon: f64,
-    b: &Profile,
+    job: impl FnOnce() -> Result<T> + Send,
+    view: impl Fn(&T) -> (Profile, Option<f64>),
     r0: f64,
     l: usize,
-    ahat_norm: Option<f64>,
     overridden: &mut Vec<String>,
-) -> Result<WindowChoice> {
+) -> Result<(T, (WindowChoice, Vec<WindowGains>))> {
     use oism_core::finite_time::{ErrorModel, Window};
     let model = ErrorModel::new(sys.stacked(), l_gain, spec.dt)?;
     let (n, p) = (sys.n(), sys.p());
     let dt = spec.dt;
-    let floor = r0 * norm2(&sys.c) * (MODEL_FLOOR * (dt / 1e-4).powi(2)).max(1e-14);
+    // ‖C‖₂ once (an SVD): the floor's and the residual checks'.
+    let c_norm = norm2(&sys.c);
+    let floor = r0 * c_norm * (MODEL_FLOOR * (dt / 1e-4).powi(2)).max(1e-14);
     let sigma = (spec.noise * spec.noise + floor * floor).sqrt();
     let target = 1e-3 * spec.mu.max(f64::MIN_POSITIVE);
     let max_points = (WINDOW_STORAGE_MAX / (n * p).max(1)).clamp(2, 101);
@@ -141,7 +150,7 @@ pub(super) fn choose_window_with(
         let window = spacing * k.div_ceil(spacing);
         (window, spacing, window / spacing + 1)
     };
-    let build_with = |k: usize, floor: f64| -> Result<WindowReport> {
+    let build_with = |k: usize, floor: f64| -> Result<(WindowReport, WindowGains)> {
         crate::interrupt::poll_now()?;
         let (window, spacing, points) = shape(k);
         let g = model.window(Window {
@@ -151,7 +160,7 @@ pub(super) fn choose_window_with(
             residual_tol: f64::INFINITY,
             error_bound: f64::INFINITY,
         })?;
-        Ok(WindowReport {
+        let report = WindowReport {
             t: window as f64 * dt,
             window,
             spacing,
@@ -163,10 +172,11 @@ pub(super) fn choose_window_with(
             rank: g.rank,
             residual_tol: f64::INFINITY,
             error_bound: f64::INFINITY,
-        })
+        };
+        Ok((report, g))
     };
-    let build = |k: usize| -> Result<WindowReport> {
-        let w = build_with(k.max(min_points - 1), 0.0)?;
+    let build = |k: usize| -> Result<(WindowReport, WindowGains)> {
+        let (w, g) = build_with(k.max(min_points - 1), 0.0)?;
         if w.rank < n {
             return Err(Error::value(
                 "t_c",
@@ -176,66 +186,77 @@ pub(super) fn choose_window_with(
                 ),
             ));
         }
-        Ok(w)
+        Ok((w, g))
     };
     let steps = |t: f64| ((t / dt).round() as usize).max(1);
-    let (last, rule) = if let Some(t) = spec.t_c {
-        if !(t.is_finite() && t > 0.0 && t < horizon) {
-            return Err(Error::value(
-                "t_c",
-                format!("{t} must be finite, > 0 and below the horizon {horizon}"),
-            ));
-        }
-        overridden.push("t_c".into());
-        (build(steps(t))?, format!("given ({t} s)"))
-    } else {
-        let mut best: Option<WindowReport> = None;
-        let mut last_err = None;
-        let mut chosen = None;
-        for frac in [0.005, 0.01, 0.02, 0.05] {
-            let k = steps(frac * horizon);
-            if (k as f64) * dt >= horizon {
-                continue;
+    let given = &mut *overridden;
+    let select = || -> Result<((WindowReport, WindowGains), String)> {
+        Ok(if let Some(t) = spec.t_c {
+            if !(t.is_finite() && t > 0.0 && t < horizon) {
+                return Err(Error::value(
+                    "t_c",
+                    format!("{t} must be finite, > 0 and below the horizon {horizon}"),
+                ));
             }
-            match build(k) {
-                Ok(w) if w.predicted_error <= target => {
-                    let rule = format!(
-                        "the shortest of {{0.005, 0.01, 0.02, 0.05}}·T whose predicted error {:.2e} <= 1e-3·μ (σ = {:.1e}, l = {l})",
-                        w.predicted_error, spec.noise
-                    );
-                    chosen = Some((w, rule));
-                    break;
+            given.push("t_c".into());
+            (build(steps(t))?, format!("given ({t} s)"))
+        } else {
+            let mut best: Option<(WindowReport, WindowGains)> = None;
+            let mut last_err = None;
+            let mut chosen = None;
+            for frac in [0.005, 0.01, 0.02, 0.05] {
+                let k = steps(frac * horizon);
+                if (k as f64) * dt >= horizon {
+                    continue;
                 }
-                Ok(w) => {
-                    if best
-                        .as_ref()
-                        .is_none_or(|b| w.predicted_error < b.predicted_error)
-                    {
-                        best = Some(w);
+                match build(k) {
+                    Ok((w, g)) if w.predicted_error <= target => {
+                        let rule = format!(
+                            "the shortest of {{0.005, 0.01, 0.02, 0.05}}·T whose predicted error {:.2e} <= 1e-3·μ (σ = {:.1e}, l = {l})",
+                            w.predicted_error, spec.noise
+                        );
+                        chosen = Some(((w, g), rule));
+                        break;
                     }
+                    Ok((w, g)) => {
+                        if best
+                            .as_ref()
+                            .is_none_or(|(b, _)| w.predicted_error < b.predicted_error)
+                        {
+                            best = Some((w, g));
+                        }
+                    }
+                    Err(e) => last_err = Some(e),
                 }
-                Err(e) => last_err = Some(e),
             }
-        }
-        match (chosen, best) {
-            (Some(c), _) => c,
-            (None, Some(w)) => {
-                let rule = format!(
-                    "none of {{0.005, 0.01, 0.02, 0.05}}·T meets 1e-3·μ = {:.2e} (σ = {:.1e}, l = {l}); the least predicted error {:.2e} was taken",
-                    target, spec.noise, w.predicted_error
-                );
-                (w, rule)
+            match (chosen, best) {
+                (Some(c), _) => c,
+                (None, Some((w, g))) => {
+                    let rule = format!(
+                        "none of {{0.005, 0.01, 0.02, 0.05}}·T meets 1e-3·μ = {:.2e} (σ = {:.1e}, l = {l}); the least predicted error {:.2e} was taken",
+                        target, spec.noise, w.predicted_error
+                    );
+                    ((w, g), rule)
+                }
+                (None, None) => {
+                    return Err(last_err.unwrap_or_else(|| {
+                        Error::value(
+                            "t_c",
+                            format!("the horizon {horizon} is too short for a window of {min_points} points at dt = {dt}"),
+                        )
+                    }))
+                }
             }
-            (None, None) => {
-                return Err(last_err.unwrap_or_else(|| {
-                    Error::value(
-                        "t_c",
-                        format!("the horizon {horizon} is too short for a window of {min_points} points at dt = {dt}"),
-                    )
-                }))
-            }
-        }
+        })
     };
+    // Both at once, each task polling for an interrupt; the envelope's error first (its order
+    // when one ran after the other).
+    let (bounds, selected) =
+        crate::interrupt::parallel(|wk| Ok(rayon::join(|| wk.run(job), || wk.run(select))))?;
+    let bounds = bounds?;
+    let ((last, last_gains), rule) = selected?;
+    let (b, ahat_norm) = view(&bounds);
+    let b = &b;
     if last.t >= horizon {
         return Err(Error::value(
             "t_c",
@@ -248,6 +269,7 @@ pub(super) fn choose_window_with(
     // Earlier windows: 0.7 K, 0.49 K, …, 1 and y(0) alone (truncated where they cannot resolve a
     // direction), kept when their predicted error is a small part of the prior's r0.
     let mut all = vec![last.clone()];
+    let mut gains = vec![last_gains];
     let mut stored = last.points * n * p;
     let mut ks = vec![];
     let mut k = last.window * 7 / 10;
@@ -263,15 +285,29 @@ pub(super) fn choose_window_with(
     // The windows are independent: built in parallel (each an SVD least squares, most of
     // this function's time at N = 64), every one the loop below could keep; which are kept is
     // decided in order, as one at a time.
-    let built: Vec<Option<Result<WindowReport>>> = {
+    // A window's gains are kept only where its predicted error would keep it (its storage is
+    // decided below, in order).
+    let useful = |w: &WindowReport| {
+        w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0)
+    };
+    type Built = Option<Result<(WindowReport, Option<WindowGains>)>>;
+    let built: Vec<Built> = {
         use rayon::prelude::*;
         crate::interrupt::parallel(|wk| {
             Ok(ks
                 .par_iter()
                 .map(|&k| {
                     let (window, _, points) = shape(k);
-                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX)
-                        .then(|| wk.run(|| build_with(k, early_floor)))
+                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX).then(
+                        || {
+                            wk.run(|| {
+                                build_with(k, early_floor).map(|(w, g)| {
+                                    let keep = useful(&w);
+                                    (w, keep.then_some(g))
+                                })
+                            })
+                        },
+                    )
                 })
                 .collect())
         })?
@@ -280,11 +316,10 @@ pub(super) fn choose_window_with(
         // The storage cap is checked before the (SVD) work of a window.
         let (window, _, points) = shape(k);
         if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
-            if let Some(Ok(w)) = w {
-                if w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0) {
-                    stored += w.points * n * p;
-                    all.insert(0, w);
-                }
+            if let Some(Ok((w, Some(g)))) = w {
+                stored += w.points * n * p;
+                all.insert(0, w);
+                gains.insert(0, g);
             }
         }
     }
@@ -292,7 +327,6 @@ pub(super) fn choose_window_with(
     // ESTIMATE_MARGIN·e_i·G (what β covers), so the output residual stays below ‖C‖ times that
     // plus the noise (6σ per output).
     let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), ahat_norm, last.t);
-    let c_norm = norm2(&sys.c);
     for w in &mut all {
         // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error. The
         // floor CHECK_FLOOR·r0 keeps the run-time checks to gross contradictions (model error):
@@ -314,6 +348,7 @@ pub(super) fn choose_window_with(
     // can average) would only replace the prior by noise: then no window at all, and x̂ is the
     // exactly advanced Luenberger x̃.
     let (all, rule) = if last.predicted_error > USEFUL_FRACTION * r0 {
+        gains.clear();
         (
             vec![],
             format!(
@@ -327,18 +362,52 @@ pub(super) fn choose_window_with(
         (all, rule)
     };
     let none = all.is_empty();
-    Ok(WindowChoice {
-        t_c: if none { 0.0 } else { last.t },
-        window: if none { 0 } else { last.window },
-        spacing: if none { 0 } else { last.spacing },
-        points: if none { 0 } else { last.points },
-        noise_gain: last.noise_gain,
-        conditioning: last.conditioning,
-        predicted: last.predicted_error,
-        target,
-        meets: !none && last.predicted_error <= target,
-        rule,
-        all,
-        taylor: model.taylor_order(),
-    })
+    Ok((
+        bounds,
+        (
+            WindowChoice {
+                t_c: if none { 0.0 } else { last.t },
+                window: if none { 0 } else { last.window },
+                spacing: if none { 0 } else { last.spacing },
+                points: if none { 0 } else { last.points },
+                noise_gain: last.noise_gain,
+                conditioning: last.conditioning,
+                predicted: last.predicted_error,
+                target,
+                meets: !none && last.predicted_error <= target,
+                rule,
+                all,
+                taylor: model.taylor_order(),
+            },
+            gains,
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{plant_blocks, tune_with_windows, Bound, ControllerSpec};
+    use nalgebra::DMatrix;
+    use oism_core::finite_time::ErrorModel;
+    use oism_core::StackedPlant;
+
+    /// The windows' gains the tuning hands to the controller are the ones it will look for:
+    /// one per reported window, made by the controller's own error model (so
+    /// `Controller::with_window_gains` computes none of them again).
+    #[test]
+    fn the_tunings_window_gains_match_the_controllers_model() {
+        let (sys, _) = crate::testing::random_system(3, 4, 4, 2, 1, None, -0.5);
+        let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
+        let (g, wg) = tune_with_windows(&sys, &spec, 2.0).unwrap();
+        assert!(!g.windows.is_empty());
+        assert_eq!(wg.len(), g.windows.len());
+        let plant = StackedPlant::new(plant_blocks(&sys)).unwrap();
+        let l = DMatrix::from_row_iterator(sys.n(), sys.p(), g.l_gain.iter().flatten().copied());
+        let key = ErrorModel::new(&plant, &l, spec.dt).unwrap().key();
+        for (w, r) in wg.iter().zip(&g.windows) {
+            assert_eq!(w.model_key(), key);
+            assert_eq!((w.spec.window, w.spec.spacing), (r.window, r.spacing));
+            assert_eq!(w.spec.floor.to_bits(), r.floor.to_bits());
+        }
+    }
 }

@@ -4,7 +4,7 @@
 //! eq. (24)); `r_0 = √N μ + |x̃(0)|`; and the envelope **b(t)** `≥ |x − x̃(t)|`, with the bounds
 //! `b_M(t) ≥ sup_{s ≥ t} |M r(s)|` for every M the other gains need (GCA, CÃ^k, CÃ^kÂ,
 //! CÂ^{l+1}, I), tabulated on the grid of [`super::Grid`].
-use super::solvers::{care, lyap, norm2, norm2_lanczos_product, norm2_upper};
+use super::solvers::{care, lyap, norm2, norm2_lanczos_products, norm2_upper};
 use super::spec::{Bound, BoundKind, ControllerSpec};
 use crate::model::MultiPlant;
 use nalgebra::DMatrix;
@@ -20,6 +20,9 @@ pub(super) fn gain(
     let (n, p) = (sys.n(), sys.p());
     let at = &sys.a_tilde;
     let c = &sys.c;
+    // The Newton–Kleinman solution from the plants' gains is checked stabilising by Â's own
+    // eigenvalues (which the poles need anyway): one n̄×n̄ eigendecomposition instead of two.
+    let mut unchecked = false;
     let l_gain = match &spec.l_gain {
         Some(lg) => {
             crate::linalg::check_shape("l_gain", lg, n, p)?;
@@ -35,18 +38,35 @@ pub(super) fn gain(
             // this solve's time at N = 64). Both converge to the one stabilising solution;
             // the sign function is the fallback where the plants' gains do not stabilise Ã.
             let pp = match (n >= 64).then(|| per_plant_gain(sys)).flatten() {
-                Some(k0) => super::solvers::care_from(&a, &b, &q, &r, k0)
-                    .or_else(|_| care(&a, &b, &q, &r))?,
+                Some(k0) => match super::solvers::care_from_unchecked(&a, &b, &q, &r, k0) {
+                    Ok(x) => {
+                        unchecked = true;
+                        x
+                    }
+                    Err(_) => care(&a, &b, &q, &r)?,
+                },
                 None => care(&a, &b, &q, &r)?,
             };
             &pp * c.transpose()
         }
     };
-    let ahat = at - &l_gain * c;
-    let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(&ahat)
-        .map(|z| z.iter().map(|z| z.re).collect())
-        .unwrap_or_else(|| vec![f64::NAN; n]);
-    poles.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
+    let poles_of = |l_gain: &DMatrix<f64>| {
+        let ahat = at - l_gain * c;
+        let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(&ahat)
+            .map(|z| z.iter().map(|z| z.re).collect())
+            .unwrap_or_else(|| vec![f64::NAN; n]);
+        poles.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
+        (ahat, poles)
+    };
+    let (mut ahat, mut poles) = poles_of(&l_gain);
+    let mut l_gain = l_gain;
+    if unchecked && (poles[0].is_nan() || poles[0] >= 0.0) {
+        // Not the stabilising solution: the generic CARE, as where its own check failed.
+        let (a, b) = (at.transpose(), c.transpose());
+        let pp = care(&a, &b, &DMatrix::identity(n, n), &DMatrix::identity(p, p))?;
+        l_gain = &pp * c.transpose();
+        (ahat, poles) = poles_of(&l_gain);
+    }
     if poles[0].is_nan() || poles[0] >= 0.0 {
         return Err(Error::value(
             "l_gain",
@@ -246,7 +266,6 @@ fn envelope(
         // Large n̄: ‖M E‖₂ by Lanczos warm-started from the previous grid point's vector (an SVD
         // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
         // parallel with the next power E_{j+1} (they do not depend on it).
-        use rayon::prelude::*;
         // Per M: the Ritz vectors of the last two grid points (the warm start's extrapolation).
         type Starts = (
             Option<nalgebra::DVector<f64>>,
@@ -260,30 +279,37 @@ fn envelope(
             let (next, col) = rayon::join(
                 || (j < ng).then(|| &e * &step),
                 || {
-                    mats.par_iter()
-                        .zip(starts.par_iter_mut())
-                        .zip(identity.par_iter())
-                        .map(|((m, st), &id)| {
-                            if id {
-                                norm2_upper(&e)
-                            } else if m.nrows() == 1 {
-                                crate::linalg::safe_norm(&(m * &e))
-                            } else {
-                                let (cur, prev) = st;
-                                let mut s0 = match (cur.as_ref(), prev.as_ref()) {
-                                    (Some(c), Some(p)) => {
-                                        let sg = if c.dot(p) < 0.0 { -1.0 } else { 1.0 };
-                                        Some(c * 2.0 - p * sg)
-                                    }
-                                    (c, _) => c.cloned(),
-                                };
-                                let v = norm2_lanczos_product(m, &e, &mut s0);
-                                *prev = cur.take();
-                                *cur = s0;
-                                v
-                            }
-                        })
-                        .collect::<Vec<f64>>()
+                    // The wide M's in one lockstep Lanczos batch (one pass over E per step for
+                    // all of them), each from the extrapolation of its last two Ritz vectors.
+                    let mut col = vec![0.0; mats.len()];
+                    let mut wide = vec![];
+                    let mut s0s = vec![];
+                    for (k, (m, &id)) in mats.iter().zip(&identity).enumerate() {
+                        if id {
+                            col[k] = norm2_upper(&e);
+                        } else if m.nrows() == 1 {
+                            col[k] = crate::linalg::safe_norm(&(m * &e));
+                        } else {
+                            let (cur, prev) = &starts[k];
+                            s0s.push(match (cur.as_ref(), prev.as_ref()) {
+                                (Some(c), Some(p)) => {
+                                    let sg = if c.dot(p) < 0.0 { -1.0 } else { 1.0 };
+                                    Some(c * 2.0 - p * sg)
+                                }
+                                (c, _) => c.cloned(),
+                            });
+                            wide.push(k);
+                        }
+                    }
+                    let ms: Vec<&DMatrix<f64>> = wide.iter().map(|&k| &mats[k]).collect();
+                    let vals = norm2_lanczos_products(&ms, &e, &mut s0s);
+                    for ((&k, v), s0) in wide.iter().zip(vals).zip(s0s) {
+                        let (cur, prev) = &mut starts[k];
+                        *prev = cur.take();
+                        *cur = s0;
+                        col[k] = v;
+                    }
+                    col
                 },
             );
             for (k, v) in col.into_iter().enumerate() {

@@ -84,6 +84,16 @@ impl Grid {
 
 /// Derives the gains (see the module documentation).
 pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gains> {
+    tune_with_windows(sys, spec, horizon).map(|(g, _)| g)
+}
+
+/// [`tune`] with the finite-time windows' gains it computed (for
+/// `Controller::with_window_gains`, which would compute them again).
+pub(super) fn tune_with_windows(
+    sys: &MultiPlant,
+    spec: &ControllerSpec,
+    horizon: f64,
+) -> Result<(Gains, Vec<oism_core::finite_time::WindowGains>)> {
     let (n, l) = (sys.n(), sys.observability_index);
     let injection = spec::validate(spec, horizon)?;
     let mut overridden = vec![];
@@ -96,30 +106,32 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
     let q_max = (0..=ng)
         .map(|i| spec.q.eval(i as f64 * h))
         .fold(0.0, f64::max);
-    let bounds = luenberger::bounds(sys, &ahat, &proj, spec, kappa, eta, r0, (h, ng))?;
+    let bounds_job = || luenberger::bounds(sys, &ahat, &proj, spec, kappa, eta, r0, (h, ng));
+    // The finite-time window (its estimate is used from t_c on); the longest window's least
+    // squares alongside the envelope. Â's norm is the envelope's (the same Ã − L C to the bit).
+    let (bounds, ft, window_gains) = if injection == InjectionKind::FiniteTime {
+        let view = |b: &luenberger::Bounds| (b.b.clone(), b.ahat_norm);
+        let (bounds, (w, g)) = finite_time::choose_window_with(
+            sys,
+            &l_gain,
+            spec,
+            horizon,
+            bounds_job,
+            view,
+            r0,
+            l,
+            &mut overridden,
+        )?;
+        (bounds, Some(w), g)
+    } else {
+        (bounds_job()?, None, vec![])
+    };
     let grid = Grid {
         h,
         ng,
         eta,
         time_varying_gains: spec.time_varying_gains,
         bound: spec.bound,
-    };
-    // The finite-time window (its estimate is used from t_c on).
-    let ft = if injection == InjectionKind::FiniteTime {
-        // Â's norm is the envelope's (the same Ã − L C to the bit).
-        Some(finite_time::choose_window_with(
-            sys,
-            &l_gain,
-            spec,
-            horizon,
-            &bounds.b,
-            r0,
-            l,
-            bounds.ahat_norm,
-            &mut overridden,
-        )?)
-    } else {
-        None
     };
     // The sliding mode's β, then the hierarchy's gains that follow it.
     let q_const = match spec.q {
@@ -170,7 +182,7 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         c_ahat_l1_norm,
         ..
     } = proj;
-    Ok(Gains {
+    let gains = Gains {
         l_gain: (0..n)
             .map(|i| l_gain.row(i).iter().copied().collect())
             .collect(),
@@ -226,5 +238,6 @@ pub fn tune(sys: &MultiPlant, spec: &ControllerSpec, horizon: f64) -> Result<Gai
         windows: ft.as_ref().map_or_else(Vec::new, |w| w.all.clone()),
         beta_fallback,
         taylor_order: ft.as_ref().map_or(0, |w| w.taylor),
-    })
+    };
+    Ok((gains, window_gains))
 }
