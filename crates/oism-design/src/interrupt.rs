@@ -31,7 +31,7 @@
 //! assert_eq!(r, Err(oism_design::Error::Interrupted));
 //! ```
 use oism_core::{Error, Result};
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -56,6 +56,9 @@ struct Context {
 
 thread_local! {
     static CURRENT: RefCell<Option<Context>> = const { RefCell::new(None) };
+    /// Whether `CURRENT` holds a context: [`poll`]'s fast path, one plain thread-local load
+    /// (a `Cell<bool>` has no destructor, so no lazy registration to check, and no borrow flag).
+    static ACTIVE: Cell<bool> = const { Cell::new(false) };
 }
 
 /// Restores the previous context when the scope ends (also on a panic).
@@ -64,12 +67,14 @@ struct Restore(Option<Context>);
 impl Drop for Restore {
     fn drop(&mut self) {
         let prev = self.0.take();
+        ACTIVE.with(|a| a.set(prev.is_some()));
         CURRENT.with(|c| *c.borrow_mut() = prev);
     }
 }
 
 fn install<T>(ctx: Context, f: impl FnOnce() -> T) -> T {
     let prev = CURRENT.with(|c| c.borrow_mut().replace(ctx));
+    ACTIVE.with(|a| a.set(true));
     let _restore = Restore(prev);
     f()
 }
@@ -117,6 +122,9 @@ fn look(ctx: &mut Context, now: bool) -> Result<()> {
 /// most every [`INTERVAL`]); `Ok` when no check is installed.
 #[inline]
 pub fn poll() -> Result<()> {
+    if !ACTIVE.with(Cell::get) {
+        return Ok(());
+    }
     CURRENT.with(|c| match c.borrow_mut().as_mut() {
         None => Ok(()),
         Some(ctx) => look(ctx, false),

@@ -300,17 +300,30 @@ impl Recorder {
         }
     }
 
-    /// Writes one row of every block (`cap` counts the samples the loop records, so the
-    /// rows reserved are never exceeded; the fields have the blocks' widths).
+    /// Writes one row of every block: t, the three vector fields (x, x̂, y) and the m-wide ones
+    /// (`cap` counts the samples the loop records, so the rows reserved are never exceeded;
+    /// the fields have the blocks' widths).
     #[inline]
-    fn record(&mut self, fields: [&[f64]; 10]) {
+    fn record(&mut self, t: f64, vecs: [&[f64]; 3], inputs: [&[f64]; 6]) {
         debug_assert!(self.rows < self.cap);
-        for (f, at) in fields.iter().zip(self.next.iter_mut()) {
-            // Most rows are one number (m = 1): a store, not a call to memcpy.
-            match f {
-                [v] => self.buf[*at] = *v,
-                _ => self.buf[*at..*at + f.len()].copy_from_slice(f),
+        let (buf, next) = (&mut self.buf, &mut self.next);
+        buf[next[0]] = t;
+        next[0] += 1;
+        for (f, at) in vecs.iter().zip(&mut next[1..4]) {
+            buf[*at..*at + f.len()].copy_from_slice(f);
+            *at += f.len();
+        }
+        // m = 1 (most systems): six stores, not six calls to memcpy (the six have width m).
+        if inputs[0].len() == 1 {
+            for (f, at) in inputs.iter().zip(&mut next[4..]) {
+                buf[*at] = f[0];
+                *at += 1;
             }
+            self.rows += 1;
+            return;
+        }
+        for (f, at) in inputs.iter().zip(&mut next[4..]) {
+            buf[*at..*at + f.len()].copy_from_slice(f);
             *at += f.len();
         }
         self.rows += 1;
@@ -479,17 +492,27 @@ pub fn simulate_with(
     let rows =
         steps / opts.record_every + 1 + usize::from(!steps.is_multiple_of(opts.record_every));
     let mut rec = Recorder::new([1, n, n, p, m, m, m, m, m, m], rows);
+    // |x − x̂|² of each recorded row (summed in row order, as the settling time reads it).
+    let mut rec_err2: Vec<f64> = Vec::with_capacity(rows);
     let mut tr = Trajectory::default();
     let mut sm = Summary {
         settle_time,
-        settled_error_per_plant: vec![0.0; np],
         ..Default::default()
     };
+    // The maxima of norms kept squared, one square root at the end: √ is monotone and
+    // correctly rounded, so √(max a²) = max √(a²) bit for bit (NaN is skipped by both).
+    let mut max_s2 = 0.0f64;
+    let mut gap2 = 0.0f64;
+    let mut plant_err2 = vec![0.0f64; np];
+    let gap_bound = summary::GapBound::new(&ctrl.config().schedule, n, m);
     // Σ |Δu1| (the chattering).
     let mut u1_tv = 0.0;
     let mut u1_prev = vec![0.0; m];
     let limit = ctrl.config().divergence_limit;
     let mut err = vec![0.0; n];
+    let lean = opts.metrics_only;
+    // The settled window's per-sample figures (skipped by `metrics_only`).
+    let settled_figures = !lean;
 
     let mut next_record = 0usize;
     let mut poll_in = 0u32;
@@ -546,14 +569,10 @@ pub fn simulate_with(
             next_record = next_record.saturating_add(opts.record_every);
         }
         let settled = t >= settle_time;
-        let lean = opts.metrics_only;
-        if record || (settled && !lean) {
-            ctrl.lq_control(t, x, &mut row, &mut u0x);
-        }
         // Summary over every sample.
         let x_hat = st.x_hat();
         sm.steps = j;
-        sm.max_abs_s = sm.max_abs_s.max(oism_core::num::norm(st.s()));
+        max_s2 = max_s2.max(oism_core::num::dot(st.s(), st.s()));
         sm.max_beta_dt = sm.max_beta_dt.max(st.beta() * dt);
         sm.max_state = sm.max_state.max(xn_norm);
         for ((e, a), b) in err.iter_mut().zip(x).zip(x_hat) {
@@ -565,6 +584,13 @@ pub fn simulate_with(
         }
         if t >= t_c - 1e-9 * dt {
             converged_error = converged_error.max(en);
+        }
+        // u0 at the true state: recorded, or on a settled sample whose gap could set a new max.
+        let gap_due = settled
+            && settled_figures
+            && !(gap_bound.at(t, en, xn_norm).powi(2) < gap2 * (1.0 - 1e-9));
+        if record || gap_due {
+            ctrl.lq_control(t, x, &mut row, &mut u0x);
         }
         // b(t) ≥ min b: the table is read only when the sample could set a new maximum.
         if let (Some(b), Some(mb), false) = (&bound, max_err_b.as_mut(), lean) {
@@ -581,20 +607,22 @@ pub fn simulate_with(
             oism_core::num::mat_vec(&gca_rm, &err, &mut gerr);
             min_margin = min_margin.min(slack - oism_core::num::norm(&gerr));
         }
-        if settled && lean {
+        if settled {
             sm.settled_error = sm.settled_error.max(en);
-        } else if settled {
-            sm.settled_error = sm.settled_error.max(en);
-            let gap: f64 = st
-                .u0()
-                .iter()
-                .zip(&u0x)
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
-            sm.settled_u0_gap = sm.settled_u0_gap.max(gap);
-            for (e, w) in sm.settled_error_per_plant.iter_mut().zip(xo.windows(2)) {
-                *e = e.max(oism_core::num::norm(&err[w[0]..w[1]]));
+        }
+        if settled && settled_figures {
+            if gap_due {
+                let g2: f64 = st
+                    .u0()
+                    .iter()
+                    .zip(&u0x)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>();
+                gap2 = gap2.max(g2);
+            }
+            for (e, w) in plant_err2.iter_mut().zip(xo.windows(2)) {
+                let ea = &err[w[0]..w[1]];
+                *e = e.max(oism_core::num::dot(ea, ea));
             }
         }
         if let Some(c) = costs.as_mut() {
@@ -610,18 +638,8 @@ pub fn simulate_with(
             u1_tv += dv.sqrt();
         }
         if record {
-            rec.record([
-                std::slice::from_ref(&t),
-                x,
-                x_hat,
-                yv,
-                &u,
-                st.u0(),
-                st.u1(),
-                st.s(),
-                &u0x,
-                &g,
-            ]);
+            rec_err2.push(err.iter().fold(0.0, |s, e| s + e * e));
+            rec.record(t, [x, x_hat, yv], [&u, st.u0(), st.u1(), st.s(), &u0x, &g]);
         }
         if j == steps {
             break;
@@ -636,22 +654,18 @@ pub fn simulate_with(
         sim.advance(&ug, &d);
     }
     rec.finish(&mut tr);
+    sm.max_abs_s = max_s2.sqrt();
+    sm.settled_u0_gap = gap2.sqrt();
+    sm.settled_error_per_plant = plant_err2.iter().map(|e| e.sqrt()).collect();
     // Settling time from the recorded samples.
     let tol = opts.settle_tol.unwrap_or(0.05 * sm.max_state);
     sm.settle_tol = tol;
     let mut settled_from: Option<f64> = None;
-    for i in 0..tr.t.len() {
-        let e: f64 =
-            tr.x.row(i)
-                .iter()
-                .zip(tr.x_hat.row(i))
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
-        if e > tol {
+    for (e2, t) in rec_err2.iter().zip(tr.t.iter()) {
+        if e2.sqrt() > tol {
             settled_from = None;
         } else if settled_from.is_none() {
-            settled_from = Some(tr.t[i]);
+            settled_from = Some(*t);
         }
     }
     sm.settling_time = settled_from;

@@ -376,3 +376,69 @@ impl<'a> CostSum<'a> {
         }
     }
 }
+
+/// An upper bound on the gap `|u0(x̂) − u0(x)|` of the LQ law `u0 = −(K(t) x + k(t))` as the
+/// loop computes it, from the schedule's row norms: with `K(t) = Σ_r c_r K_r` (the rows and, for a
+/// Hermite table, the slopes around t), `|K(t) e| ≤ Σ_r |c_r| ‖K_r‖ |e|` summed over the inputs,
+/// plus the rounding of the two products (each within `(n̄ + 8)·ε` of `Σ_r |c_r| (‖K_r‖|x| +
+/// |k_r|)`, taken 16 times over). The loop computes u0 at the true state only on samples whose
+/// bound could set a new max gap: the max is the same, and u0(x) is not needed elsewhere.
+pub(super) struct GapBound<'a> {
+    tab: &'a oism_core::Table,
+    /// Per table row: Σ_i ‖K_i‖ over the inputs, then Σ_i |k_i|; the same of the slopes.
+    norms: Vec<[f64; 4]>,
+    eps: f64,
+}
+
+impl<'a> GapBound<'a> {
+    pub fn new(tab: &'a oism_core::Table, n: usize, m: usize) -> Self {
+        let split = |r: &[f64]| -> [f64; 2] {
+            let k: f64 = (0..m)
+                .map(|i| oism_core::num::norm(&r[i * n..(i + 1) * n]))
+                .sum();
+            let c: f64 = r[m * n..m * n + m].iter().map(|v| v.abs()).sum();
+            [k, c]
+        };
+        let norms = (0..tab.rows())
+            .map(|i| {
+                let [k, c] = split(tab.row(i));
+                let [sk, sc] = if tab.is_hermite() {
+                    split(tab.slope_row(i))
+                } else {
+                    [0.0, 0.0]
+                };
+                [k, c, sk, sc]
+            })
+            .collect();
+        GapBound {
+            tab,
+            norms,
+            eps: 16.0 * (n as f64 + 8.0) * f64::EPSILON,
+        }
+    }
+
+    /// The bound at t for `|x − x̂| = e` and `|x| = xn` (NaN for non-finite input).
+    #[inline]
+    pub fn at(&self, t: f64, e: f64, xn: f64) -> f64 {
+        let nm = &self.norms;
+        // Σ |c_r| ‖K_r‖ (the exact gap's factor) and Σ |c_r| |k_r| (the rounding's), c_r ≤ 1.
+        let (g, gk) = if nm.len() == 1 {
+            (nm[0][0], nm[0][1])
+        } else {
+            let (i, w) = self.tab.locate(t);
+            let (a, b) = (&nm[i], &nm[i + 1]);
+            if self.tab.is_hermite() {
+                let c = oism_core::schedule::hermite_weights(w, self.tab.h);
+                let c = c.map(f64::abs);
+                (
+                    c[0] * a[0] + c[1] * b[0] + c[2] * a[2] + c[3] * b[2],
+                    c[0] * a[1] + c[1] * b[1] + c[2] * a[3] + c[3] * b[3],
+                )
+            } else {
+                (a[0] + b[0], a[1] + b[1])
+            }
+        };
+        // |x̂| ≤ |x| + e; a relative 1e-9 on top for the rounding of the bound itself.
+        (g * e + self.eps * (g * (2.0 * xn + e) + 2.0 * gk)) * (1.0 + 1e-9)
+    }
+}
