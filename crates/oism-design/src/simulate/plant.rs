@@ -60,6 +60,8 @@ pub struct PlantSim {
     fused: Vec<f64>,
     /// y = C x of the current x, kept up to date by the fused path.
     y: Vec<f64>,
+    /// `(n_a, p_a)` when the fused layout holds plants all of one size.
+    uniform: Option<(usize, usize)>,
     m: usize,
     x: Vec<f64>,
     xn: Vec<f64>,
@@ -123,6 +125,7 @@ impl PlantSim {
             del_d: None,
             fused: vec![],
             y: vec![0.0; plant.p()],
+            uniform: None,
             m: plant.m(),
             x: x0.to_vec(),
             xn: vec![0.0; n],
@@ -148,6 +151,11 @@ impl PlantSim {
                 let mut y = vec![0.0; plant.p()];
                 sim.output_blocks(&mut y);
                 sim.y = y;
+                let size = |a: usize| (sim.xo[a + 1] - sim.xo[a], sim.yo[a + 1] - sim.yo[a]);
+                let np = sim.phi.len();
+                // (p_a ≥ 1: chunks of y.)
+                sim.uniform = (np > 0 && size(0).1 > 0 && (1..np).all(|a| size(a) == size(0)))
+                    .then(|| size(0));
             }
             sim.del_d = Some(dd);
         }
@@ -234,6 +242,16 @@ impl PlantSim {
     #[inline(always)]
     fn advance_fused_m<const M: usize>(&mut self, ug: &[f64]) {
         let ug: &[f64; M] = ug.try_into().expect("m inputs");
+        if let Some((na, pa)) = self.uniform {
+            return match na {
+                1 => self.advance_uniform::<1, M>(ug, pa),
+                2 => self.advance_uniform::<2, M>(ug, pa),
+                3 => self.advance_uniform::<3, M>(ug, pa),
+                4 => self.advance_uniform::<4, M>(ug, pa),
+                5 => self.advance_uniform::<5, M>(ug, pa),
+                _ => self.advance_uniform::<6, M>(ug, pa),
+            };
+        }
         let mut off = 0;
         for a in 0..self.xo.len() - 1 {
             let (o, e) = (self.xo[a], self.xo[a + 1]);
@@ -249,6 +267,21 @@ impl PlantSim {
             };
         }
     }
+
+    /// All plants of one size (n_a, p_a): the blocks side by side in equal strides, one size
+    /// dispatch a sample instead of one a plant.
+    #[inline(always)]
+    fn advance_uniform<const NA: usize, const M: usize>(&mut self, ug: &[f64; M], pa: usize) {
+        let stride = NA * (NA + M + 1) + pa * NA;
+        for ((rows, x), y) in self
+            .fused
+            .chunks_exact(stride)
+            .zip(self.x.chunks_exact_mut(NA))
+            .zip(self.y.chunks_exact_mut(pa))
+        {
+            fused_block::<NA, M>(rows, x, y, ug);
+        }
+    }
 }
 
 /// One plant of [`PlantSim::advance_fused`]: `rows` starts with its n_a rows
@@ -261,10 +294,10 @@ fn fused_block<const NA: usize, const M: usize>(
     ug: &[f64; M],
 ) -> usize {
     let w = NA + M + 1;
+    let (state, c) = rows.split_at(NA * w);
     let xa: [f64; NA] = (&*x).try_into().expect("block");
     let mut xn = [0.0f64; NA];
-    for (i, xi) in xn.iter_mut().enumerate() {
-        let r = &rows[i * w..(i + 1) * w];
+    for (xi, r) in xn.iter_mut().zip(state.chunks_exact(w)) {
         let (phi, rest) = r.split_first_chunk::<NA>().expect("row");
         let (gam, dd) = rest.split_first_chunk::<M>().expect("row");
         let mut s = 0.0;
@@ -278,8 +311,8 @@ fn fused_block<const NA: usize, const M: usize>(
     }
     x.copy_from_slice(&xn);
     let pa = y.len();
-    let c = &rows[NA * w..NA * w + pa * NA];
-    for (yi, cr) in y.iter_mut().zip(c.as_chunks::<NA>().0) {
+    for (yi, cr) in y.iter_mut().zip(c[..pa * NA].chunks_exact(NA)) {
+        let cr: &[f64; NA] = cr.try_into().expect("row");
         let mut s = 0.0;
         for j in 0..NA {
             s += cr[j] * xn[j];

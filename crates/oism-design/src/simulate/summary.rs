@@ -288,18 +288,40 @@ pub(super) fn checks(
 }
 
 /// `x'Q x` for a square Q (column-major, as nalgebra stores it) of x's size: Σ_j (Σ_i q_ij x_i) x_j,
-/// each column's sum in row order.
+/// each column's sum in row order (fixed sizes up to 6: the same sums, unrolled).
 #[inline]
 fn quad(q: &DMatrix<f64>, x: &[f64]) -> f64 {
-    let n = x.len();
-    let mut acc = 0.0;
-    if n == 0 {
-        return acc;
+    let q = q.as_slice();
+    match x.len() {
+        0 => 0.0,
+        1 => quad_n::<1>(q, x),
+        2 => quad_n::<2>(q, x),
+        3 => quad_n::<3>(q, x),
+        4 => quad_n::<4>(q, x),
+        5 => quad_n::<5>(q, x),
+        6 => quad_n::<6>(q, x),
+        n => {
+            let mut acc = 0.0;
+            for (col, xj) in q.chunks_exact(n).zip(x) {
+                let mut c = 0.0;
+                for (qij, xi) in col.iter().zip(x) {
+                    c += qij * xi;
+                }
+                acc += c * xj;
+            }
+            acc
+        }
     }
-    for (col, xj) in q.as_slice().chunks_exact(n).zip(x) {
+}
+
+#[inline(always)]
+fn quad_n<const N: usize>(q: &[f64], x: &[f64]) -> f64 {
+    let x: &[f64; N] = x.try_into().expect("size");
+    let mut acc = 0.0;
+    for (col, xj) in q[..N * N].chunks_exact(N).zip(x) {
         let mut c = 0.0;
-        for (qij, xi) in col.iter().zip(x) {
-            c += qij * xi;
+        for i in 0..N {
+            c += col[i] * x[i];
         }
         acc += c * xj;
     }
