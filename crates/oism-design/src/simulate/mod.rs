@@ -499,11 +499,10 @@ pub fn simulate_with(
         settle_time,
         ..Default::default()
     };
-    // The maxima of norms kept squared, one square root at the end: √ is monotone and
-    // correctly rounded, so √(max a²) = max √(a²) bit for bit (NaN is skipped by both).
-    let mut max_s2 = 0.0f64;
+    // The max gap kept squared, one square root at the end: √ is monotone and correctly
+    // rounded, so √(max a²) = max √(a²) bit for bit (NaN is skipped by both).
     let mut gap2 = 0.0f64;
-    let mut plant_err2 = vec![0.0f64; np];
+    let mut plant_err = vec![0.0f64; np];
     let gap_bound = summary::GapBound::new(&ctrl.config().schedule, n, m);
     // Σ |Δu1| (the chattering).
     let mut u1_tv = 0.0;
@@ -572,7 +571,7 @@ pub fn simulate_with(
         // Summary over every sample.
         let x_hat = st.x_hat();
         sm.steps = j;
-        max_s2 = max_s2.max(oism_core::num::dot(st.s(), st.s()));
+        sm.max_abs_s = sm.max_abs_s.max(oism_core::num::norm(st.s()));
         sm.max_beta_dt = sm.max_beta_dt.max(st.beta() * dt);
         sm.max_state = sm.max_state.max(xn_norm);
         for ((e, a), b) in err.iter_mut().zip(x).zip(x_hat) {
@@ -620,9 +619,9 @@ pub fn simulate_with(
                     .sum::<f64>();
                 gap2 = gap2.max(g2);
             }
-            for (e, w) in plant_err2.iter_mut().zip(xo.windows(2)) {
+            for (e, w) in plant_err.iter_mut().zip(xo.windows(2)) {
                 let ea = &err[w[0]..w[1]];
-                *e = e.max(oism_core::num::dot(ea, ea));
+                *e = e.max(oism_core::num::norm(ea));
             }
         }
         if let Some(c) = costs.as_mut() {
@@ -654,9 +653,8 @@ pub fn simulate_with(
         sim.advance(&ug, &d);
     }
     rec.finish(&mut tr);
-    sm.max_abs_s = max_s2.sqrt();
     sm.settled_u0_gap = gap2.sqrt();
-    sm.settled_error_per_plant = plant_err2.iter().map(|e| e.sqrt()).collect();
+    sm.settled_error_per_plant = plant_err;
     // Settling time from the recorded samples.
     let tol = opts.settle_tol.unwrap_or(0.05 * sm.max_state);
     sm.settle_tol = tol;
