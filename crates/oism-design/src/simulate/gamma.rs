@@ -267,7 +267,21 @@ impl Gamma {
     }
 
     /// `out = γ(t, x)` (m).
+    #[inline]
     pub fn eval(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
+        // One sine (the paper's γ) inline in the loop; the rest behind a call.
+        if let Gamma::Sine(s) = self {
+            let v = (s.omega * t + s.phase).sin();
+            match &s.amplitude {
+                Amplitude::Scalar(a) => out.iter_mut().for_each(|o| *o = a * v),
+                Amplitude::Vector(a) => out.iter_mut().zip(a).for_each(|(o, a)| *o = a * v),
+            }
+            return Ok(());
+        }
+        self.eval_other(t, x, out)
+    }
+
+    fn eval_other(&self, t: f64, x: &[f64], out: &mut [f64]) -> Result<()> {
         let m = out.len();
         match self {
             Gamma::Zero => out.iter_mut().for_each(|o| *o = 0.0),

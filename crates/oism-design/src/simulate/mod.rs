@@ -510,6 +510,7 @@ pub fn simulate_with(
     let limit = ctrl.config().divergence_limit;
     let mut err = vec![0.0; n];
     let lean = opts.metrics_only;
+    let t_c_from = t_c - 1e-9 * dt;
     // The settled window's per-sample figures (skipped by `metrics_only`).
     let settled_figures = !lean;
 
@@ -581,7 +582,7 @@ pub fn simulate_with(
         if j == 0 {
             initial_error = en;
         }
-        if t >= t_c - 1e-9 * dt {
+        if t >= t_c_from {
             converged_error = converged_error.max(en);
         }
         // u0 at the true state: recorded, or on a settled sample whose gap could set a new max.

@@ -464,3 +464,96 @@ impl<'a> GapBound<'a> {
         (g * e + self.eps * (g * (2.0 * xn + e) + 2.0 * gk)) * (1.0 + 1e-9)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::{simulate_with, Gamma, SplitMix64};
+    use crate::{examples, minmax_lq, Bound, ControllerSpec, MinMaxOptions};
+
+    fn paper_controller(dt: f64) -> Controller {
+        let sys = examples::paper_system();
+        let des = minmax_lq(&sys, &examples::paper_x0(), 5.0, &MinMaxOptions::default()).unwrap();
+        ControllerSpec::new(Bound::Constant(1.0), 2.0, dt)
+            .from_design(&des)
+            .unwrap()
+            .0
+    }
+
+    /// The bound holds for the gap as `lq_control` computes it, from errors of 1 down to 0
+    /// (where the rounding of the two products is all there is).
+    #[test]
+    fn gap_bound_is_above_the_computed_gap() {
+        let ctrl = paper_controller(1e-3);
+        let (n, m) = (ctrl.n(), ctrl.m());
+        let gb = GapBound::new(&ctrl.config().schedule, n, m);
+        let mut rng = SplitMix64::new(7);
+        let (mut row, mut a, mut b) = (vec![0.0; m * (n + 1)], vec![0.0; m], vec![0.0; m]);
+        for k in 0..4000 {
+            let t = rng.uniform() * 6.0 - 0.5;
+            let scale = 10f64.powi((k % 8) as i32 - 1);
+            let x: Vec<f64> = (0..n)
+                .map(|_| scale * (2.0 * rng.uniform() - 1.0))
+                .collect();
+            let size = if k % 5 == 0 {
+                0.0
+            } else {
+                10f64.powi(-(k % 17) as i32)
+            };
+            let xh: Vec<f64> = x
+                .iter()
+                .map(|v| v + size * (2.0 * rng.uniform() - 1.0))
+                .collect();
+            ctrl.lq_control(t, &x, &mut row, &mut a);
+            ctrl.lq_control(t, &xh, &mut row, &mut b);
+            let gap = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| (p - q) * (p - q))
+                .sum::<f64>()
+                .sqrt();
+            let e =
+                oism_core::num::norm(&x.iter().zip(&xh).map(|(p, q)| p - q).collect::<Vec<_>>());
+            let bound = gb.at(t, e, oism_core::num::norm(&x));
+            assert!(
+                gap <= bound,
+                "t = {t}: gap {gap:e} > bound {bound:e} (e = {e:e})"
+            );
+        }
+    }
+
+    /// Skipping u0(x) where the bound says the gap cannot set a new max leaves the max as if
+    /// every settled sample were computed (here: every sample recorded, the gap from the rows).
+    #[test]
+    fn settled_u0_gap_is_the_max_over_every_settled_sample() {
+        let ctrl = paper_controller(1e-3);
+        let x0 = examples::paper_x0();
+        let g = Gamma::sine(1.0, 1.0, 0.0);
+        let run = |every: usize| {
+            let opts = crate::simulate::SimOptions {
+                horizon: Some(5.0),
+                record_every: every,
+                ..Default::default()
+            };
+            simulate_with(&ctrl, x0.as_slice(), &g, &opts).unwrap()
+        };
+        let (all, few) = (run(1), run(1_000_000));
+        let mut gap = 0.0f64;
+        for i in 0..all.t.len() {
+            if all.t[i] >= all.summary.settle_time {
+                let d: f64 = all
+                    .u0
+                    .row(i)
+                    .iter()
+                    .zip(all.u0_true.row(i))
+                    .map(|(p, q)| (p - q) * (p - q))
+                    .sum::<f64>()
+                    .sqrt();
+                gap = gap.max(d);
+            }
+        }
+        assert!(gap > 0.0);
+        assert_eq!(all.summary.settled_u0_gap.to_bits(), gap.to_bits());
+        assert_eq!(few.summary.settled_u0_gap.to_bits(), gap.to_bits());
+    }
+}
