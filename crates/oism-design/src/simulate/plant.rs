@@ -269,9 +269,25 @@ impl PlantSim {
     }
 
     /// All plants of one size (n_a, p_a): the blocks side by side in equal strides, one size
-    /// dispatch a sample instead of one a plant.
+    /// dispatch a sample instead of one a plant (p_a ≤ 3 fixed at compile time too).
     #[inline(always)]
     fn advance_uniform<const NA: usize, const M: usize>(&mut self, ug: &[f64; M], pa: usize) {
+        match pa {
+            1 => self.advance_uniform_p::<NA, M, 1>(ug, 1),
+            2 => self.advance_uniform_p::<NA, M, 2>(ug, 2),
+            3 => self.advance_uniform_p::<NA, M, 3>(ug, 3),
+            _ => self.advance_uniform_p::<NA, M, 0>(ug, pa),
+        }
+    }
+
+    /// [`Self::advance_uniform`] with `PA = p_a` (0: p_a known at run time only).
+    #[inline(always)]
+    fn advance_uniform_p<const NA: usize, const M: usize, const PA: usize>(
+        &mut self,
+        ug: &[f64; M],
+        pa: usize,
+    ) {
+        let pa = if PA == 0 { pa } else { PA };
         let stride = NA * (NA + M + 1) + pa * NA;
         for ((rows, x), y) in self
             .fused
