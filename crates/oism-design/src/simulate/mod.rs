@@ -586,9 +586,9 @@ pub fn simulate_with(
             converged_error = converged_error.max(en);
         }
         // u0 at the true state: recorded, or on a settled sample whose gap could set a new max.
-        let gap_due = settled
-            && settled_figures
-            && !(gap_bound.at(t, en, xn_norm).powi(2) < gap2 * (1.0 - 1e-9));
+        // (A NaN bound is never below: the sample is computed.)
+        let below = |b: f64| b * b < gap2 * (1.0 - 1e-9);
+        let gap_due = settled && settled_figures && !below(gap_bound.at(t, en, xn_norm));
         if record || gap_due {
             ctrl.lq_control(t, x, &mut row, &mut u0x);
         }

@@ -489,16 +489,16 @@ mod tests {
         let gb = GapBound::new(&ctrl.config().schedule, n, m);
         let mut rng = SplitMix64::new(7);
         let (mut row, mut a, mut b) = (vec![0.0; m * (n + 1)], vec![0.0; m], vec![0.0; m]);
-        for k in 0..4000 {
+        for k in 0..4000i32 {
             let t = rng.uniform() * 6.0 - 0.5;
-            let scale = 10f64.powi((k % 8) as i32 - 1);
+            let scale = 10f64.powi(k % 8 - 1);
             let x: Vec<f64> = (0..n)
                 .map(|_| scale * (2.0 * rng.uniform() - 1.0))
                 .collect();
             let size = if k % 5 == 0 {
                 0.0
             } else {
-                10f64.powi(-(k % 17) as i32)
+                10f64.powi(-(k % 17))
             };
             let xh: Vec<f64> = x
                 .iter()
