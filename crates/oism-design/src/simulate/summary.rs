@@ -288,18 +288,40 @@ pub(super) fn checks(
 }
 
 /// `x'Q x` for a square Q (column-major, as nalgebra stores it) of x's size: Σ_j (Σ_i q_ij x_i) x_j,
-/// each column's sum in row order.
+/// each column's sum in row order (fixed sizes up to 6: the same sums, unrolled).
 #[inline]
 fn quad(q: &DMatrix<f64>, x: &[f64]) -> f64 {
-    let n = x.len();
-    let mut acc = 0.0;
-    if n == 0 {
-        return acc;
+    let q = q.as_slice();
+    match x.len() {
+        0 => 0.0,
+        1 => quad_n::<1>(q, x),
+        2 => quad_n::<2>(q, x),
+        3 => quad_n::<3>(q, x),
+        4 => quad_n::<4>(q, x),
+        5 => quad_n::<5>(q, x),
+        6 => quad_n::<6>(q, x),
+        n => {
+            let mut acc = 0.0;
+            for (col, xj) in q.chunks_exact(n).zip(x) {
+                let mut c = 0.0;
+                for (qij, xi) in col.iter().zip(x) {
+                    c += qij * xi;
+                }
+                acc += c * xj;
+            }
+            acc
+        }
     }
-    for (col, xj) in q.as_slice().chunks_exact(n).zip(x) {
+}
+
+#[inline(always)]
+fn quad_n<const N: usize>(q: &[f64], x: &[f64]) -> f64 {
+    let x: &[f64; N] = x.try_into().expect("size");
+    let mut acc = 0.0;
+    for (col, xj) in q[..N * N].chunks_exact(N).zip(x) {
         let mut c = 0.0;
-        for (qij, xi) in col.iter().zip(x) {
-            c += qij * xi;
+        for i in 0..N {
+            c += col[i] * x[i];
         }
         acc += c * xj;
     }
@@ -374,5 +396,164 @@ impl<'a> CostSum<'a> {
                 *r = 0.5 * *r + 0.5 * quad(&w.g[a], xa);
             }
         }
+    }
+}
+
+/// An upper bound on the gap `|u0(x̂) − u0(x)|` of the LQ law `u0 = −(K(t) x + k(t))` as the
+/// loop computes it, from the schedule's row norms: with `K(t) = Σ_r c_r K_r` (the rows and, for a
+/// Hermite table, the slopes around t), `|K(t) e| ≤ Σ_r |c_r| ‖K_r‖ |e|` summed over the inputs,
+/// plus the rounding of the two products (each within `(n̄ + 8)·ε` of `Σ_r |c_r| (‖K_r‖|x| +
+/// |k_r|)`, taken 16 times over). The loop computes u0 at the true state only on samples whose
+/// bound could set a new max gap: the max is the same, and u0(x) is not needed elsewhere.
+pub(super) struct GapBound<'a> {
+    tab: &'a oism_core::Table,
+    /// Per table row: Σ_i ‖K_i‖ over the inputs, then Σ_i |k_i|; the same of the slopes.
+    norms: Vec<[f64; 4]>,
+    eps: f64,
+}
+
+impl<'a> GapBound<'a> {
+    pub fn new(tab: &'a oism_core::Table, n: usize, m: usize) -> Self {
+        let split = |r: &[f64]| -> [f64; 2] {
+            let k: f64 = (0..m)
+                .map(|i| oism_core::num::norm(&r[i * n..(i + 1) * n]))
+                .sum();
+            let c: f64 = r[m * n..m * n + m].iter().map(|v| v.abs()).sum();
+            [k, c]
+        };
+        let norms = (0..tab.rows())
+            .map(|i| {
+                let [k, c] = split(tab.row(i));
+                let [sk, sc] = if tab.is_hermite() {
+                    split(tab.slope_row(i))
+                } else {
+                    [0.0, 0.0]
+                };
+                [k, c, sk, sc]
+            })
+            .collect();
+        GapBound {
+            tab,
+            norms,
+            eps: 16.0 * (n as f64 + 8.0) * f64::EPSILON,
+        }
+    }
+
+    /// The bound at t for `|x − x̂| = e` and `|x| = xn` (NaN for non-finite input).
+    #[inline]
+    pub fn at(&self, t: f64, e: f64, xn: f64) -> f64 {
+        let nm = &self.norms;
+        // Σ |c_r| ‖K_r‖ (the exact gap's factor) and Σ |c_r| |k_r| (the rounding's), c_r ≤ 1.
+        let (g, gk) = if nm.len() == 1 {
+            (nm[0][0], nm[0][1])
+        } else {
+            let (i, w) = self.tab.locate(t);
+            let (a, b) = (&nm[i], &nm[i + 1]);
+            if self.tab.is_hermite() {
+                let c = oism_core::schedule::hermite_weights(w, self.tab.h);
+                let c = c.map(f64::abs);
+                (
+                    c[0] * a[0] + c[1] * b[0] + c[2] * a[2] + c[3] * b[2],
+                    c[0] * a[1] + c[1] * b[1] + c[2] * a[3] + c[3] * b[3],
+                )
+            } else {
+                (a[0] + b[0], a[1] + b[1])
+            }
+        };
+        // |x̂| ≤ |x| + e; a relative 1e-9 on top for the rounding of the bound itself.
+        (g * e + self.eps * (g * (2.0 * xn + e) + 2.0 * gk)) * (1.0 + 1e-9)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::{simulate_with, Gamma, SplitMix64};
+    use crate::{examples, minmax_lq, Bound, ControllerSpec, MinMaxOptions};
+
+    fn paper_controller(dt: f64) -> Controller {
+        let sys = examples::paper_system();
+        let des = minmax_lq(&sys, &examples::paper_x0(), 5.0, &MinMaxOptions::default()).unwrap();
+        ControllerSpec::new(Bound::Constant(1.0), 2.0, dt)
+            .from_design(&des)
+            .unwrap()
+            .0
+    }
+
+    /// The bound holds for the gap as `lq_control` computes it, from errors of 1 down to 0
+    /// (where the rounding of the two products is all there is).
+    #[test]
+    fn gap_bound_is_above_the_computed_gap() {
+        let ctrl = paper_controller(1e-3);
+        let (n, m) = (ctrl.n(), ctrl.m());
+        let gb = GapBound::new(&ctrl.config().schedule, n, m);
+        let mut rng = SplitMix64::new(7);
+        let (mut row, mut a, mut b) = (vec![0.0; m * (n + 1)], vec![0.0; m], vec![0.0; m]);
+        for k in 0..4000i32 {
+            let t = rng.uniform() * 6.0 - 0.5;
+            let scale = 10f64.powi(k % 8 - 1);
+            let x: Vec<f64> = (0..n)
+                .map(|_| scale * (2.0 * rng.uniform() - 1.0))
+                .collect();
+            let size = if k % 5 == 0 {
+                0.0
+            } else {
+                10f64.powi(-(k % 17))
+            };
+            let xh: Vec<f64> = x
+                .iter()
+                .map(|v| v + size * (2.0 * rng.uniform() - 1.0))
+                .collect();
+            ctrl.lq_control(t, &x, &mut row, &mut a);
+            ctrl.lq_control(t, &xh, &mut row, &mut b);
+            let gap = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| (p - q) * (p - q))
+                .sum::<f64>()
+                .sqrt();
+            let e =
+                oism_core::num::norm(&x.iter().zip(&xh).map(|(p, q)| p - q).collect::<Vec<_>>());
+            let bound = gb.at(t, e, oism_core::num::norm(&x));
+            assert!(
+                gap <= bound,
+                "t = {t}: gap {gap:e} > bound {bound:e} (e = {e:e})"
+            );
+        }
+    }
+
+    /// Skipping u0(x) where the bound says the gap cannot set a new max leaves the max as if
+    /// every settled sample were computed (here: every sample recorded, the gap from the rows).
+    #[test]
+    fn settled_u0_gap_is_the_max_over_every_settled_sample() {
+        let ctrl = paper_controller(1e-3);
+        let x0 = examples::paper_x0();
+        let g = Gamma::sine(1.0, 1.0, 0.0);
+        let run = |every: usize| {
+            let opts = crate::simulate::SimOptions {
+                horizon: Some(5.0),
+                record_every: every,
+                ..Default::default()
+            };
+            simulate_with(&ctrl, x0.as_slice(), &g, &opts).unwrap()
+        };
+        let (all, few) = (run(1), run(1_000_000));
+        let mut gap = 0.0f64;
+        for i in 0..all.t.len() {
+            if all.t[i] >= all.summary.settle_time {
+                let d: f64 = all
+                    .u0
+                    .row(i)
+                    .iter()
+                    .zip(all.u0_true.row(i))
+                    .map(|(p, q)| (p - q) * (p - q))
+                    .sum::<f64>()
+                    .sqrt();
+                gap = gap.max(d);
+            }
+        }
+        assert!(gap > 0.0);
+        assert_eq!(all.summary.settled_u0_gap.to_bits(), gap.to_bits());
+        assert_eq!(few.summary.settled_u0_gap.to_bits(), gap.to_bits());
     }
 }
