@@ -42,6 +42,9 @@ use crate::num;
 use alloc::{format, vec, vec::Vec};
 use nalgebra::DMatrix;
 
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+mod kernels;
+
 /// Most points of one window.
 pub const MAX_POINTS: usize = 100_000;
 /// Most stored numbers (S·p̄·n̄) of one window.
@@ -335,6 +338,9 @@ pub struct FiniteTime {
     /// Below [`DENSE_BELOW`] states: C (p̄×n̄) as one column-form product (the blocks' sums with
     /// exact zeros between them: the same numbers, one call instead of one per plant).
     c_op: Option<num::DenseOp>,
+    /// AVX2 where the CPU has it: the window rows in explicit 4-lane SIMD (the same numbers).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    simd: Option<pulp::x86::V3>,
 }
 
 /// The block-diagonal A of the stacked plant, row-major blocks back to back, for the `Ã`
@@ -349,6 +355,13 @@ struct Blocks {
     uniform: usize,
     /// G C row-major (m×n̄), for `G C (A x)` in the SIMD dispatch.
     gc: Vec<f64>,
+    /// Plants of 4 states and one input on a CPU with AVX2: the whole exact update in 4-lane
+    /// SIMD (the same numbers).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    h4: Option<kernels::Horner4>,
+    /// Plants of 2 outputs and 4 states on a CPU with AVX2: `C x` in 4-lane SIMD.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    c24: Option<kernels::C24>,
 }
 
 impl Blocks {
@@ -365,11 +378,30 @@ impl Blocks {
             0
         };
         let gc = num::row_major(plant.gc());
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        let h4 = (uniform == 4 && plant.m() == 1)
+            .then(|| kernels::Horner4::new(&a, &gc, plant.b().as_slice()))
+            .flatten();
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        let c24 = (uniform == 4 && plant.y_offsets().windows(2).all(|w| w[1] - w[0] == 2))
+            .then(|| {
+                let c: Vec<f64> = plant
+                    .blocks()
+                    .iter()
+                    .flat_map(|b| num::row_major(&b.c))
+                    .collect();
+                kernels::C24::new(&c)
+            })
+            .flatten();
         Blocks {
             a,
             off,
             uniform,
             gc,
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            h4,
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            c24,
         }
     }
 
@@ -517,6 +549,8 @@ impl FiniteTime {
             blocks: Blocks::new(plant),
             c_op: (plant.n() < DENSE_BELOW).then(|| num::DenseOp::new(&plant.c_dense())),
             hold: num::DenseOp::new(&model.hold),
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            simd: pulp::x86::V3::try_new(),
             dense: (plant.n() < DENSE_BELOW).then(|| {
                 // e^{Ã dt} and Γ column by column from the kernel (w = 0, then x = 0, w = e_i).
                 let n = plant.n();
@@ -599,6 +633,16 @@ impl FiniteTime {
             .sum()
     }
 
+    /// `acc += N_j e_y` (N_j row-major n̄×p̄): [`num::mat_vec_acc_wide`]'s numbers.
+    #[inline]
+    fn row_acc(&self, block: &[f64], ey: &[f64], acc: &mut [f64]) {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(s) = self.simd.filter(|_| ey.len() >= 8) {
+            return kernels::rows_acc(s, 1.0, block, ey, acc);
+        }
+        num::mat_vec_acc_wide(1.0, block, ey, acc)
+    }
+
     /// At sample k: `acc_i += N_j e_y` for every window i with a point at k. A window that
     /// completes at k writes its estimate to `rhat` (its index is returned). The last window
     /// repeats with its own period from then on (the model is time-invariant, so the same gains
@@ -636,7 +680,7 @@ impl FiniteTime {
                 continue;
             }
             let a = &mut acc[i * n..(i + 1) * n];
-            num::mat_vec_acc_wide(1.0, &w.blocks[k / d], ey, a);
+            self.row_acc(&w.blocks[k / d], ey, a);
             if k == kw {
                 rhat.copy_from_slice(a);
                 done = Some(i);
@@ -651,12 +695,12 @@ impl FiniteTime {
         if clock.at_point {
             if clock.point == 0 && k > 0 {
                 // The end of a period: finish it, then start the next.
-                num::mat_vec_acc_wide(1.0, &w.blocks[w.blocks.len() - 1], ey, a);
+                self.row_acc(&w.blocks[w.blocks.len() - 1], ey, a);
                 rhat.copy_from_slice(a);
                 a.iter_mut().for_each(|v| *v = 0.0);
                 done = Some(i);
             }
-            num::mat_vec_acc_wide(1.0, &w.blocks[clock.point], ey, a);
+            self.row_acc(&w.blocks[clock.point], ey, a);
         }
         clock.tick(w.spec.spacing, w.blocks.len() - 1);
         done
@@ -847,7 +891,7 @@ impl FiniteTime {
         // for both products (L is n̄×p̄, the largest operator of the step).
         let fused = self.dense.is_none() && fs.window.is_some();
         if fused {
-            plant.c_into(&fs.rhat, &mut fs.c_rhat);
+            self.c_into(plant, &fs.rhat, &mut fs.c_rhat);
             fs.w_r.iter_mut().for_each(|v| *v = 0.0);
             l_op.apply_acc2(1.0, ey, &mut fs.w, -1.0, &fs.c_rhat, &mut fs.w_r);
         } else {
@@ -899,7 +943,13 @@ impl FiniteTime {
                 out.iter_mut().for_each(|v| *v = 0.0);
                 c.apply_acc(1.0, x, out);
             }
-            None => plant.c_into(x, out),
+            None => {
+                #[cfg(all(feature = "std", target_arch = "x86_64"))]
+                if let Some(c) = &self.blocks.c24 {
+                    return c.apply(x, out);
+                }
+                plant.c_into(x, out)
+            }
         }
     }
 
@@ -914,6 +964,10 @@ impl FiniteTime {
         s: &mut ZohScratch,
     ) {
         let bl = &self.blocks;
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(h) = &bl.h4 {
+            return h.advance(self.taylor, dt, [x], [w], [s]);
+        }
         bl.a_tilde_into(plant, x, &mut s.v, &mut s.m);
         for (v, wi) in s.v.iter_mut().zip(w) {
             *v += wi;
@@ -941,6 +995,10 @@ impl FiniteTime {
         (x2, w2, s2): (&mut [f64], &[f64], &mut ZohScratch),
     ) {
         let bl = &self.blocks;
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(h) = &bl.h4 {
+            return h.advance(self.taylor, dt, [x, x2], [w, w2], [s, s2]);
+        }
         bl.a_tilde_into2(plant, (x, &mut s.v, &mut s.m), (x2, &mut s2.v, &mut s2.m));
         for (s, w) in [(&mut *s, w), (&mut *s2, w2)] {
             for (v, wi) in s.v.iter_mut().zip(w) {
@@ -1029,7 +1087,7 @@ mod tests {
     use crate::model::PlantBlocks;
 
     /// Plants of `sizes` states each (2 outputs, 1 input), deterministic entries.
-    fn plant(sizes: &[usize]) -> StackedPlant {
+    pub(super) fn plant(sizes: &[usize]) -> StackedPlant {
         let mut seed = 1u64;
         let mut r = move || {
             seed = seed
@@ -1048,7 +1106,7 @@ mod tests {
         StackedPlant::new(blocks).unwrap()
     }
 
-    fn ramp(n: usize, f: f64) -> Vec<f64> {
+    pub(super) fn ramp(n: usize, f: f64) -> Vec<f64> {
         (0..n).map(|i| ((i as f64 + 1.0) * f).sin()).collect()
     }
 
