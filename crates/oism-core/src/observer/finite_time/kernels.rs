@@ -67,114 +67,143 @@ impl Horner4 {
         dt: f64,
         xs: [&mut [f64]; K],
         ws: [&[f64]; K],
-        mut sc: [&mut ZohScratch; K],
+        sc: [&mut ZohScratch; K],
     ) {
         let s = self.simd;
-        let n = self.gc.len();
-        let at = V3::as_simd_f64s(&self.at).0;
-        let gc = V3::as_simd_f64s(&self.gc).0;
-        let b = V3::as_simd_f64s(&self.b).0;
-        // v = Ã x + w, acc = v.
-        let ms = {
-            let mut io: [(&[f64], &mut [f64x4]); K] =
-                core::array::from_fn(|_| (&[][..], &mut [][..]));
-            for ((io, x), z) in io.iter_mut().zip(&xs).zip(sc.iter_mut()) {
-                *io = (&x[..n], V3::as_mut_simd_f64s(&mut z.prod).0);
-            }
-            a_gc(s, at, gc, &mut io)
+        let nb = self.gc.len() / 4;
+        let ops = Ops {
+            at: &V3::as_simd_f64s(&self.at).0[..4 * nb],
+            gc: &V3::as_simd_f64s(&self.gc).0[..nb],
+            b: &V3::as_simd_f64s(&self.b).0[..nb],
         };
-        for k in 0..K {
-            let z = &mut *sc[k];
-            let (pr, v, acc) = (&z.prod, &mut z.v, &mut z.acc);
-            let w = V3::as_simd_f64s(&ws[k][..n]).0;
-            let (pr, v) = (V3::as_simd_f64s(pr).0, V3::as_mut_simd_f64s(v).0);
-            let acc = V3::as_mut_simd_f64s(acc).0;
-            let bm = s.splat_f64s(ms[k]);
-            for ((((vi, ai), p), w), b) in v.iter_mut().zip(acc).zip(pr).zip(w).zip(b) {
-                let t = s.add_f64s(*p, minus_b_m(s, *b, bm));
-                *vi = s.add_f64s(t, *w);
-                *ai = *vi;
+        let mut it = xs.into_iter().zip(ws).zip(sc);
+        let mut vs: [Vecs; K] = core::array::from_fn(|_| {
+            let ((x, w), z) = it.next().expect("K vectors");
+            Vecs {
+                x: &mut V3::as_mut_simd_f64s(x).0[..nb],
+                w: &V3::as_simd_f64s(w).0[..nb],
+                v: &mut V3::as_mut_simd_f64s(&mut z.v).0[..nb],
+                p: &mut V3::as_mut_simd_f64s(&mut z.prod).0[..nb],
             }
-        }
-        // acc = v + dt/(j+1) Ã acc for j = q..1; x += dt acc with the last.
-        for j in (1..=q).rev() {
-            let c = s.splat_f64s(dt / (j + 1) as f64);
-            let ms = {
-                // acc is read while prod is written: two fields of one scratch.
-                let mut io = sc.each_mut().map(|z| {
-                    let z: &mut ZohScratch = z;
-                    (&z.acc[..n], V3::as_mut_simd_f64s(&mut z.prod).0)
-                });
-                a_gc(s, at, gc, &mut io)
-            };
-            for k in 0..K {
-                let z = &mut *sc[k];
-                let (pr, v) = (V3::as_simd_f64s(&z.prod).0, V3::as_simd_f64s(&z.v).0);
-                let acc = V3::as_mut_simd_f64s(&mut z.acc).0;
-                let bm = s.splat_f64s(ms[k]);
-                let rows = acc.iter_mut().zip(pr).zip(v).zip(b);
-                if j == 1 {
-                    let dtv = s.splat_f64s(dt);
-                    let x = V3::as_mut_simd_f64s(&mut xs[k][..n]).0;
-                    for ((((ai, p), v), b), xi) in rows.zip(x) {
-                        let t = s.add_f64s(*p, minus_b_m(s, *b, bm));
-                        *ai = s.add_f64s(*v, s.mul_f64s(c, t));
-                        *xi = s.add_f64s(*xi, s.mul_f64s(dtv, *ai));
-                    }
-                } else {
-                    for (((ai, p), v), b) in rows {
-                        let t = s.add_f64s(*p, minus_b_m(s, *b, bm));
-                        *ai = s.add_f64s(*v, s.mul_f64s(c, t));
-                    }
-                }
-            }
-        }
+        });
+        let c = |j: usize| s.splat_f64s(dt / (j + 1) as f64);
+        let dtv = s.splat_f64s(dt);
+        // Ã x; then v = Ã x + w and Ã v; then acc_j = v + dt/(j+1) Ã acc_{j+1} (acc_{q+1} = v)
+        // and Ã acc_j for j = q..2; x += dt acc_1. Each pass forms its input from the previous
+        // pass's product on the way.
+        let mut ms = ops.pass::<K, INPUT_X>(s, [0.0; K], dtv, &mut vs);
         if q == 0 {
-            let dtv = s.splat_f64s(dt);
-            for k in 0..K {
-                let acc = V3::as_simd_f64s(&sc[k].acc).0;
-                let x = V3::as_mut_simd_f64s(&mut xs[k][..n]).0;
-                for (xi, a) in x.iter_mut().zip(acc) {
-                    *xi = s.add_f64s(*xi, s.mul_f64s(dtv, *a));
-                }
+            return ops.finish::<K, true>(s, ms, dtv, dtv, &mut vs);
+        }
+        ms = ops.pass::<K, INPUT_V>(s, ms, dtv, &mut vs);
+        for j in (2..=q).rev() {
+            ms = ops.pass::<K, INPUT_ACC>(s, ms, c(j), &mut vs);
+        }
+        ops.finish::<K, false>(s, ms, c(1), dtv, &mut vs)
+    }
+}
+
+/// The vectors of one exact update, in blocks of 4 states.
+struct Vecs<'a> {
+    x: &'a mut [f64x4],
+    w: &'a [f64x4],
+    v: &'a mut [f64x4],
+    /// The last pass's product `A u` (before `− B G C A u`).
+    p: &'a mut [f64x4],
+}
+
+/// The update's operators in blocks of 4 states.
+struct Ops<'a> {
+    at: &'a [f64x4],
+    gc: &'a [f64x4],
+    b: &'a [f64x4],
+}
+
+/// The input of a pass: x itself, `v = Ã x + w`, or `acc = v + c Ã u` (u: the last input).
+const INPUT_X: u8 = 0;
+const INPUT_V: u8 = 1;
+const INPUT_ACC: u8 = 2;
+
+impl Ops<'_> {
+    /// The last pass's `Ã u = p + (−1 · (0 + b m))` for block `bi` (`m = G C p`): what the
+    /// one-column product `out += −1 · B m` adds to a row.
+    #[inline(always)]
+    fn a_tilde(&self, s: V3, p: f64x4, bi: usize, m: f64x4) -> f64x4 {
+        let (zero, minus) = (s.splat_f64s(0.0), s.splat_f64s(-1.0));
+        let bm = s.mul_f64s(
+            minus,
+            s.add_f64s(zero, s.mul_f64s(self.b[..self.gc.len()][bi], m)),
+        );
+        s.add_f64s(p, bm)
+    }
+
+    /// One pass: the input block by block (from the last product for V and ACC), its product
+    /// `p = A u` (lane i of block b: `((0 + a_i0 u_0) + a_i1 u_1) + …`, the fixed-size block
+    /// product) and `G C p` as the row dot product sums it (four partial sums, one per lane,
+    /// over the blocks; then `(s0 + s2) + (s1 + s3)`), returned.
+    #[inline(always)]
+    fn pass<const K: usize, const INPUT: u8>(
+        &self,
+        s: V3,
+        ms: [f64; K],
+        c: f64x4,
+        vs: &mut [Vecs; K],
+    ) -> [f64; K] {
+        let zero = s.splat_f64s(0.0);
+        let ms = ms.map(|m| s.splat_f64s(m));
+        let mut acc = [zero; K];
+        let nb = self.gc.len();
+        let (at, gc) = (&self.at[..4 * nb], &self.gc[..nb]);
+        // The slices as locals of length nb (no bounds checks in the loop).
+        let mut loc = vs.each_mut().map(|z| {
+            let z: &mut Vecs = z;
+            (&z.x[..nb], &z.w[..nb], &mut z.v[..nb], &mut z.p[..nb])
+        });
+        for bi in 0..nb {
+            let col = &at[4 * bi..4 * bi + 4];
+            for ((x, w, v, p), (a, m)) in loc.iter_mut().zip(acc.iter_mut().zip(ms)) {
+                let u = match INPUT {
+                    INPUT_X => x[bi],
+                    INPUT_V => {
+                        v[bi] = s.add_f64s(self.a_tilde(s, p[bi], bi, m), w[bi]);
+                        v[bi]
+                    }
+                    _ => s.add_f64s(v[bi], s.mul_f64s(c, self.a_tilde(s, p[bi], bi, m))),
+                };
+                let mut y = s.add_f64s(zero, s.mul_f64s(col[0], s.splat_f64s(u.0)));
+                y = s.add_f64s(y, s.mul_f64s(col[1], s.splat_f64s(u.1)));
+                y = s.add_f64s(y, s.mul_f64s(col[2], s.splat_f64s(u.2)));
+                y = s.add_f64s(y, s.mul_f64s(col[3], s.splat_f64s(u.3)));
+                p[bi] = y;
+                *a = s.add_f64s(*a, s.mul_f64s(gc[bi], y));
+            }
+        }
+        acc.map(|a| (a.0 + a.2) + (a.1 + a.3))
+    }
+
+    /// `x += dt acc` with `acc = v + c Ã u` (or, for Taylor order 0, `acc = v = Ã x + w`).
+    #[inline(always)]
+    fn finish<const K: usize, const ORDER0: bool>(
+        &self,
+        s: V3,
+        ms: [f64; K],
+        c: f64x4,
+        dt: f64x4,
+        vs: &mut [Vecs; K],
+    ) {
+        for (z, m) in vs.iter_mut().zip(ms) {
+            let m = s.splat_f64s(m);
+            for bi in 0..self.gc.len() {
+                let t = self.a_tilde(s, z.p[bi], bi, m);
+                let acc = if ORDER0 {
+                    s.add_f64s(t, z.w[bi])
+                } else {
+                    s.add_f64s(z.v[bi], s.mul_f64s(c, t))
+                };
+                z.x[bi] = s.add_f64s(z.x[bi], s.mul_f64s(dt, acc));
             }
         }
     }
-}
-
-/// `−1 · (0 + b m)`: what the one-column product `out += −1 · B m` adds to a row.
-#[inline(always)]
-fn minus_b_m(s: V3, b: f64x4, m: f64x4) -> f64x4 {
-    let (zero, minus) = (s.splat_f64s(0.0), s.splat_f64s(-1.0));
-    s.mul_f64s(minus, s.add_f64s(zero, s.mul_f64s(b, m)))
-}
-
-/// `y_k = A x_k` block by block (lane i of block b: `((0 + a_i0 x_0) + a_i1 x_1) + …`, the
-/// fixed-size block product) and `G C y_k` as the row dot product sums it (four partial sums,
-/// one per lane, over the blocks; then `(s0 + s2) + (s1 + s3)`).
-#[inline(always)]
-fn a_gc<const K: usize>(
-    s: V3,
-    at: &[f64x4],
-    gc: &[f64x4],
-    io: &mut [(&[f64], &mut [f64x4]); K],
-) -> [f64; K] {
-    let zero = s.splat_f64s(0.0);
-    let mut acc = [zero; K];
-    let nb = gc.len();
-    let at = &at[..4 * nb];
-    for (bi, (c, g)) in at.chunks_exact(4).zip(gc).enumerate() {
-        for ((x, y_out), a) in io.iter_mut().zip(acc.iter_mut()) {
-            let x = &x[4 * bi..4 * bi + 4];
-            let mut y = s.add_f64s(zero, s.mul_f64s(c[0], s.splat_f64s(x[0])));
-            y = s.add_f64s(y, s.mul_f64s(c[1], s.splat_f64s(x[1])));
-            y = s.add_f64s(y, s.mul_f64s(c[2], s.splat_f64s(x[2])));
-            y = s.add_f64s(y, s.mul_f64s(c[3], s.splat_f64s(x[3])));
-            y_out[bi] = y;
-            *a = s.add_f64s(*a, s.mul_f64s(*g, y));
-        }
-    }
-    acc.map(|a| (a.0 + a.2) + (a.1 + a.3))
 }
 
 /// `out += alpha · M x` for a row-major M of `x.len() ≥ 8` columns: each row the row dot
