@@ -27,7 +27,7 @@ impl Horner4 {
     pub(super) fn new(a: &[f64], gc: &[f64], b: &[f64]) -> Option<Self> {
         let simd = V3::try_new()?;
         let n = gc.len();
-        if n < 8 || n % 4 != 0 || a.len() != 4 * n || b.len() != n {
+        if n < 8 || !n.is_multiple_of(4) || a.len() != 4 * n || b.len() != n {
             return None;
         }
         let mut at = Vec::with_capacity(a.len());
