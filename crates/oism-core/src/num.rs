@@ -554,7 +554,8 @@ impl pulp::WithSimd for SimdMatVecAcc<'_> {
     }
 }
 
-/// The operators of [`small_update`], column-major, for n̄ < [`COLUMN_FORM_ROWS`] rows: L (n̄×p̄),
+/// The operators of the small-n̄ finite-time update ([`SmallUpdate::apply`]), column-major,
+/// for n̄ < [`COLUMN_FORM_ROWS`] rows: L (n̄×p̄),
 /// `[e^{Ã dt} − I, Γ]` (n̄×2n̄, side by side) and `Φ − I` (n̄×n̄).
 #[derive(Debug, Clone)]
 pub struct SmallUpdate {

@@ -134,11 +134,7 @@ pub(super) fn care_from(
     r: &DMatrix<f64>,
     k0: DMatrix<f64>,
 ) -> Result<DMatrix<f64>> {
-    let rinv = r
-        .clone()
-        .try_inverse()
-        .ok_or_else(|| Error::design("CARE: R is singular"))?;
-    newton_kleinman(a, b, q, r, &rinv, k0, true)
+    care_from_checked(a, b, q, r, k0, true)
 }
 
 /// [`care_from`] without the final check that `A − B R⁻¹B'X` is Hurwitz (an n×n
@@ -150,11 +146,23 @@ pub(super) fn care_from_unchecked(
     r: &DMatrix<f64>,
     k0: DMatrix<f64>,
 ) -> Result<DMatrix<f64>> {
+    care_from_checked(a, b, q, r, k0, false)
+}
+
+/// Newton–Kleinman from `k0`, with or without the final Hurwitz check.
+fn care_from_checked(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    k0: DMatrix<f64>,
+    check: bool,
+) -> Result<DMatrix<f64>> {
     let rinv = r
         .clone()
         .try_inverse()
         .ok_or_else(|| Error::design("CARE: R is singular"))?;
-    newton_kleinman(a, b, q, r, &rinv, k0, false)
+    newton_kleinman(a, b, q, r, &rinv, k0, check)
 }
 
 fn newton_kleinman(
