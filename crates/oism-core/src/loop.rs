@@ -286,11 +286,8 @@ impl Controller {
         }
         let (t, dt) = (k as f64 * self.config.dt, self.config.dt);
         let sc = self.config.observer.coordinates == Coordinates::SlidingCompensated;
-        // s = G y + σ (does not depend on x̂; G y first, as σ(0) = −G y(0) was made).
-        self.plant.g_into(y, st.gy.as_mut_slice());
-        for i in 0..st.s.len() {
-            st.s[i] = st.gy[i] + st.sigma[i];
-        }
+        // s = G y + σ (does not depend on x̂).
+        oism::sliding_variable(&self.plant, y, &st.sigma, &mut st.gy, &mut st.s);
         // Observer coordinates: y_o = y − C B s in sliding-compensated coordinates.
         st.y_o.as_mut_slice().copy_from_slice(y);
         if sc {
@@ -342,7 +339,13 @@ impl Controller {
         }
         check_finite("x", x)?;
         let (t, dt) = (k as f64 * self.config.dt, self.config.dt);
-        oism::sliding_variable(&self.plant, &st.y, &st.sigma, &mut st.gy, &mut st.s);
+        oism::sliding_variable(
+            &self.plant,
+            st.y.as_slice(),
+            &st.sigma,
+            &mut st.gy,
+            &mut st.s,
+        );
         st.x_hat.as_mut_slice().copy_from_slice(x);
         self.finish_control(st, t, k)?;
         self.drift(st, t);

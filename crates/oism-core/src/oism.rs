@@ -39,12 +39,12 @@ pub fn initial_sigma(
 #[inline]
 pub fn sliding_variable(
     plant: &StackedPlant,
-    y: &DVector<f64>,
+    y: &[f64],
     sigma: &DVector<f64>,
     gy: &mut DVector<f64>,
     s: &mut DVector<f64>,
 ) {
-    g_times_y(plant, y, gy);
+    plant.g_into(y, gy.as_mut_slice());
     for i in 0..s.len() {
         s[i] = gy[i] + sigma[i];
     }

@@ -38,7 +38,7 @@ pub(super) fn gain(
             // this solve's time at N = 64). Both converge to the one stabilising solution;
             // the sign function is the fallback where the plants' gains do not stabilise Ã.
             let pp = match (n >= 64).then(|| per_plant_gain(sys)).flatten() {
-                Some(k0) => match super::solvers::care_from_unchecked(&a, &b, &q, &r, k0) {
+                Some(k0) => match super::solvers::care_from(&a, &b, &q, &r, k0, false) {
                     Ok(x) => {
                         unchecked = true;
                         x

@@ -124,33 +124,10 @@ pub fn care(
 }
 
 /// The CARE's stabilising solution by Newton–Kleinman from a gain `k0` with `A − B k0`
-/// Hurwitz (see [`care`]); an error where a Lyapunov solve fails (`k0` not stabilising) or
-/// the result does not check (the tuning uses [`care_from_unchecked`]).
-#[cfg(test)]
+/// Hurwitz (see [`care`]); an error where a Lyapunov solve fails (`k0` not stabilising) or,
+/// with `check`, the result is not stabilising (an n×n eigendecomposition: the tuning passes
+/// false and checks the closed loop's eigenvalues itself).
 pub(super) fn care_from(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-    k0: DMatrix<f64>,
-) -> Result<DMatrix<f64>> {
-    care_from_checked(a, b, q, r, k0, true)
-}
-
-/// [`care_from`] without the final check that `A − B R⁻¹B'X` is Hurwitz (an n×n
-/// eigendecomposition): for a caller that checks the closed loop's eigenvalues itself.
-pub(super) fn care_from_unchecked(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-    k0: DMatrix<f64>,
-) -> Result<DMatrix<f64>> {
-    care_from_checked(a, b, q, r, k0, false)
-}
-
-/// Newton–Kleinman from `k0`, with or without the final Hurwitz check.
-fn care_from_checked(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     q: &DMatrix<f64>,
@@ -833,11 +810,11 @@ mod tests {
         let x = care(&a, &b, &q, &r).unwrap();
         // A stabilising gain far from the optimum: the optimum's, doubled.
         let k0 = b.transpose() * &x * 2.0;
-        let x2 = care_from(&a, &b, &q, &r, k0).unwrap();
+        let x2 = care_from(&a, &b, &q, &r, k0, true).unwrap();
         assert!((&x2 - &x).norm() <= 1e-10 * x.norm());
         // A gain that does not stabilise: an error, not a wrong answer.
         assert!(
-            care_from(&a, &b, &q, &r, DMatrix::zeros(3, n)).is_err() || {
+            care_from(&a, &b, &q, &r, DMatrix::zeros(3, n), true).is_err() || {
                 a.complex_eigenvalues().iter().all(|z| z.re < 0.0)
             }
         );
