@@ -230,6 +230,8 @@ impl Controller {
         }
     }
 
+    /// The divergence check of one quantity (inline; the error built out of line).
+    #[inline(always)]
     fn check(
         &self,
         t: f64,
@@ -238,10 +240,24 @@ impl Controller {
         v: &DVector<f64>,
         per_plant: bool,
     ) -> Result<()> {
-        let nrm = num::norm(v.as_slice());
+        let nrm = num::norm_small(v.as_slice());
         if nrm.is_finite() && nrm <= self.config.divergence_limit {
             return Ok(());
         }
+        self.diverged(t, k, quantity, v, per_plant, nrm)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn diverged(
+        &self,
+        t: f64,
+        k: usize,
+        quantity: &'static str,
+        v: &DVector<f64>,
+        per_plant: bool,
+        nrm: f64,
+    ) -> Result<()> {
         let (plant, value) = if per_plant {
             self.plant.worst_block(v.as_slice())
         } else {
@@ -280,7 +296,7 @@ impl Controller {
     /// `u_out` (m) to hold over `[k·dt, (k+1)·dt)`, and advances the state. Allocation-free.
     pub fn step(&self, st: &mut State, k: usize, y: &[f64], u_out: &mut [f64]) -> Result<()> {
         // The checks of `load_y` without its copy (y is read in place); its errors on failure.
-        let finite = y.iter().fold(true, |a, v| a & v.is_finite());
+        let finite = y.iter().all(|v| v.is_finite());
         if !(finite && y.len() == self.p() && u_out.len() == self.m()) {
             self.load_y(st, y, u_out)?;
         }
@@ -289,7 +305,7 @@ impl Controller {
         // s = G y + σ (does not depend on x̂).
         oism::sliding_variable(&self.plant, y, &st.sigma, &mut st.gy, &mut st.s);
         // Observer coordinates: y_o = y − C B s in sliding-compensated coordinates.
-        st.y_o.as_mut_slice().copy_from_slice(y);
+        num::copy_small(st.y_o.as_mut_slice(), y);
         if sc {
             self.plant.sub_cb(st.s.as_slice(), st.y_o.as_mut_slice());
             self.observer.sliding_input(&mut st.obs, st.s.as_slice());
@@ -313,7 +329,7 @@ impl Controller {
         self.observer
             .advance(&self.plant, &mut st.obs, t, dt, &st.y_o, &st.f);
         self.check(t, k, "sigma", &st.sigma, false)?;
-        u_out.copy_from_slice(st.u.as_slice());
+        num::copy_small(u_out, st.u.as_slice());
         st.steps += 1;
         Ok(())
     }
@@ -356,6 +372,7 @@ impl Controller {
         Ok(())
     }
 
+    #[inline(always)]
     fn finish_control(&self, st: &mut State, t: f64, k: usize) -> Result<()> {
         self.lq_control(
             t,
@@ -381,6 +398,7 @@ impl Controller {
     }
 
     /// `st.f = F = B (u0 + G C A x̂) + d` and `st.gc_axd = G C (A x̂ + d)`.
+    #[inline(always)]
     fn drift(&self, st: &mut State, t: f64) {
         let m = self.m();
         self.plant
@@ -388,7 +406,7 @@ impl Controller {
         let d: &[f64] = match &self.gcd_const {
             // Constant d: G C d once, d itself from the table.
             Some(gcd) => {
-                st.gc_axd.as_mut_slice().copy_from_slice(gcd);
+                num::copy_small(st.gc_axd.as_mut_slice(), gcd);
                 &self.config.d.values
             }
             None => {
@@ -402,7 +420,7 @@ impl Controller {
             st.gc_axd[i] += st.gcax[i];
             st.gcax[i] += st.u0[i];
         }
-        st.f.as_mut_slice().copy_from_slice(d);
+        num::copy_small(st.f.as_mut_slice(), d);
         self.plant.add_b(st.gcax.as_slice(), st.f.as_mut_slice());
     }
 }

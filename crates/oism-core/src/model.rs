@@ -319,31 +319,31 @@ impl StackedPlant {
     }
 
     /// `out += B v` (v: m).
-    #[inline]
+    #[inline(always)]
     pub fn add_b(&self, v: &[f64], out: &mut [f64]) {
         self.b_op.apply_acc_inline(1.0, v, out);
     }
 
     /// `out −= B v` (v: m).
-    #[inline]
+    #[inline(always)]
     pub fn sub_b(&self, v: &[f64], out: &mut [f64]) {
         self.b_op.apply_acc_inline(-1.0, v, out);
     }
 
     /// `out += alpha · (Ã B) v` (v: m).
-    #[inline]
+    #[inline(always)]
     pub fn add_a_tilde_b(&self, alpha: f64, v: &[f64], out: &mut [f64]) {
         self.atb_op.apply_acc_inline(alpha, v, out);
     }
 
     /// `out −= (C B) v` (v: m, out: p̄).
-    #[inline]
+    #[inline(always)]
     pub fn sub_cb(&self, v: &[f64], out: &mut [f64]) {
         self.cb_op.apply_acc_inline(-1.0, v, out);
     }
 
     /// `out = G y` (y: p̄, out: m).
-    #[inline]
+    #[inline(always)]
     pub fn g_into(&self, y: &[f64], out: &mut [f64]) {
         num::mat_vec_inline(&self.g_rm, y, out);
     }
@@ -355,7 +355,7 @@ impl StackedPlant {
     }
 
     /// `out = G C A v` (v: n̄, out: m).
-    #[inline]
+    #[inline(always)]
     pub fn gca_into(&self, v: &[f64], out: &mut [f64]) {
         num::mat_vec_inline(&self.gca_rm, v, out);
     }

@@ -284,8 +284,89 @@ pub fn mat_vec_inline(m: &[f64], x: &[f64], out: &mut [f64]) {
         return;
     }
     for (o, row) in out.iter_mut().zip(m.chunks_exact(c)) {
-        *o = dot_inline(row, x);
+        *o = dot_small(row, x);
     }
+}
+
+/// [`dot`] with the length fixed below 32 (the step's vectors of n̄, p̄ or m numbers: every
+/// loop unrolled, one jump instead of the loop's set-up), forced inline: the same partial sums
+/// in the same order.
+#[inline(always)]
+pub fn dot_small(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    macro_rules! arms {
+        ($($n:literal),*) => {
+            match n {
+                $( $n => return dot_fixed::<$n>(
+                    a[..$n].try_into().expect("length"),
+                    b[..$n].try_into().expect("length"),
+                ), )*
+                _ => {}
+            }
+        };
+    }
+    arms!(
+        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+        26, 27, 28, 29, 30, 31
+    );
+    dot_inline(a, b)
+}
+
+/// `dst.copy_from_slice(src)` with the length fixed below 32 (the step's short vectors: a few
+/// moves instead of a `memcpy` call), forced inline.
+///
+/// # Panics
+/// If the lengths differ.
+#[inline(always)]
+pub fn copy_small(dst: &mut [f64], src: &[f64]) {
+    macro_rules! arms {
+        ($($n:literal),*) => {
+            if dst.len() == src.len() {
+                match src.len() {
+                    $( $n => {
+                        let d: &mut [f64; $n] = dst.try_into().expect("length");
+                        *d = *<&[f64; $n]>::try_from(src).expect("length");
+                        return;
+                    } )*
+                    _ => {}
+                }
+            }
+        };
+    }
+    arms!(
+        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+        26, 27, 28, 29, 30, 31
+    );
+    dst.copy_from_slice(src)
+}
+
+/// [`norm`] by [`dot_small`] (forced inline; the same number).
+#[inline(always)]
+pub fn norm_small(v: &[f64]) -> f64 {
+    sqrt(dot_small(v, v))
+}
+
+/// [`dot_inline`] at a fixed length: the same operations in the same order.
+#[inline(always)]
+fn dot_fixed<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    if N < 8 {
+        let mut s = 0.0;
+        for i in 0..N {
+            s += a[i] * b[i];
+        }
+        return s;
+    }
+    let mut s = [0.0; 4];
+    for c in 0..N / 4 {
+        for l in 0..4 {
+            s[l] += a[4 * c + l] * b[4 * c + l];
+        }
+    }
+    let mut r = (s[0] + s[2]) + (s[1] + s[3]);
+    for i in N / 4 * 4..N {
+        r += a[i] * b[i];
+    }
+    r
 }
 
 /// `out += alpha · M x` for a column-major M, with the row count fixed below 33 rows.

@@ -36,7 +36,7 @@ pub fn initial_sigma(
 }
 
 /// `s = G y + σ`; `gy` is scratch of length m.
-#[inline]
+#[inline(always)]
 pub fn sliding_variable(
     plant: &StackedPlant,
     y: &[f64],
@@ -95,13 +95,13 @@ impl Switching {
 }
 
 /// `u1 = −β unit(s)`.
-#[inline]
+#[inline(always)]
 pub fn u1(beta: f64, s: &DVector<f64>, u1: &mut DVector<f64>) {
     num::unit_into(s.as_slice(), -beta, u1.as_mut_slice());
 }
 
 /// u1 by the given law at sample time `dt`.
-#[inline]
+#[inline(always)]
 pub fn u1_law(law: &Switching, beta: f64, dt: f64, s: &DVector<f64>, out: &mut DVector<f64>) {
     match law {
         Switching::Unit => u1(beta, s, out),
@@ -122,7 +122,7 @@ pub fn u1_law(law: &Switching, beta: f64, dt: f64, s: &DVector<f64>, out: &mut D
 
 /// One explicit Euler step `σ += dt·(−G C (A x̂ + d) − u0)`, where `gc_ax_d` = `G C (A x̂ + d)`
 /// (m) is supplied by the caller, who has computed it already.
-#[inline]
+#[inline(always)]
 pub fn advance_sigma(sigma: &mut DVector<f64>, gc_ax_d: &DVector<f64>, u0: &DVector<f64>, dt: f64) {
     for i in 0..sigma.len() {
         sigma[i] += dt * (-gc_ax_d[i] - u0[i]);

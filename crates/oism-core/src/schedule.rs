@@ -141,11 +141,25 @@ impl Table {
     /// The value at `t` of a one-column table (clamped outside the grid).
     #[inline]
     pub fn eval1(&self, t: f64) -> f64 {
-        if self.values.len() == 1 {
-            return self.values[0];
+        let v = &self.values[..];
+        if v.len() == 1 {
+            return v[0];
         }
-        let (i, w) = self.locate(t);
-        let (a, b) = (self.values[i], self.values[i + 1]);
+        // `TableView::locate`'s numbers without the view (the loop evaluates β(t) and b(t)
+        // every sample): the row count without a division for one column, the index
+        // conversions through i64 (exact and equal to usize's: rows < 2⁶³; one instruction).
+        let rows = if self.width == 1 { v.len() } else { self.rows() };
+        let top = (rows - 1) as i64 as f64;
+        let mut s = (t - self.t0) / self.h;
+        if s < 0.0 {
+            s = 0.0;
+        }
+        if s > top {
+            s = top;
+        }
+        let i = (s as i64 as usize).min(rows - 2);
+        let w = s - i as i64 as f64;
+        let (a, b) = (v[i], v[i + 1]);
         if self.is_hermite() {
             let c = hermite_weights(w, self.h);
             return c[0] * a + c[1] * b + c[2] * self.slopes[i] + c[3] * self.slopes[i + 1];

@@ -750,13 +750,8 @@ impl FiniteTime {
         while clock.first < early && self.windows[clock.first].spec.window < k {
             clock.first += 1;
         }
-        let live = self
-            .windows
-            .iter()
-            .enumerate()
-            .take(early)
-            .skip(clock.first);
-        for (i, w) in live {
+        for i in clock.first..early {
+            let w = &self.windows[i];
             let (kw, d) = (w.spec.window, w.spec.spacing);
             if k > kw || !k.is_multiple_of(d) {
                 continue;
@@ -878,7 +873,7 @@ impl FiniteTime {
         for ((d, a), b) in fs.ds.iter_mut().zip(s).zip(&fs.s_prev) {
             *d = a - b;
         }
-        fs.s_prev.copy_from_slice(s);
+        num::copy_small(&mut fs.s_prev, s);
         self.hold.apply_acc_inline(1.0, &fs.ds, x_tilde);
     }
 
@@ -947,7 +942,7 @@ impl FiniteTime {
             }
         }
         // x̂ = x̃ + clip(r̂, b(t)): never farther from x than the prior's bound allows.
-        let nr = num::norm(&fs.rhat);
+        let nr = num::norm_small(&fs.rhat);
         let b = self.bound.eval(t);
         let c = if nr > b { b / nr } else { 1.0 };
         for (x, r) in x_hat.iter_mut().zip(&fs.rhat) {

@@ -577,9 +577,7 @@ impl Observer {
         for (e, y) in st.ey.as_mut_slice().iter_mut().zip(y_o.as_slice()) {
             *e = y - *e;
         }
-        x_hat_o
-            .as_mut_slice()
-            .copy_from_slice(st.x_tilde.as_slice());
+        num::copy_small(x_hat_o.as_mut_slice(), st.x_tilde.as_slice());
         let levels: &[DVector<f64>] = match (&self.estimator, &mut st.estimator) {
             (Estimator::FiniteTime(ft), EstimatorState::FiniteTime(fs)) => {
                 let t = st.k as f64 * self.dt;
