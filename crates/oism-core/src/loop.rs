@@ -305,10 +305,12 @@ impl Controller {
         // s = G y + σ (does not depend on x̂).
         oism::sliding_variable(&self.plant, y, &st.sigma, &mut st.gy, &mut st.s);
         // Observer coordinates: y_o = y − C B s in sliding-compensated coordinates.
-        num::copy_small(st.y_o.as_mut_slice(), y);
         if sc {
-            self.plant.sub_cb(st.s.as_slice(), st.y_o.as_mut_slice());
+            self.plant
+                .y_minus_cb(y, st.s.as_slice(), st.y_o.as_mut_slice());
             self.observer.sliding_input(&mut st.obs, st.s.as_slice());
+        } else {
+            num::copy_small(st.y_o.as_mut_slice(), y);
         }
         // 1. x̂.
         self.observer
@@ -319,13 +321,9 @@ impl Controller {
         self.check(t, k, "x_hat", &st.x_hat, true)?;
         // 2.–3. u = u0 + u1.
         self.finish_control(st, t, k)?;
-        // 4. Euler updates. F = B (u0 + G C A x̂) + d.
-        self.drift(st, t);
+        // 4. Euler updates. F = B (u0 + G C A x̂) + d (+ Ã B s for the observer).
+        self.drift(st, t, sc);
         oism::advance_sigma(&mut st.sigma, &st.gc_axd, &st.u0, dt);
-        if sc {
-            self.plant
-                .add_a_tilde_b(1.0, st.s.as_slice(), st.f.as_mut_slice());
-        }
         self.observer
             .advance(&self.plant, &mut st.obs, t, dt, &st.y_o, &st.f);
         self.check(t, k, "sigma", &st.sigma, false)?;
@@ -364,7 +362,7 @@ impl Controller {
         );
         st.x_hat.as_mut_slice().copy_from_slice(x);
         self.finish_control(st, t, k)?;
-        self.drift(st, t);
+        self.drift(st, t, false);
         oism::advance_sigma(&mut st.sigma, &st.gc_axd, &st.u0, dt);
         self.check(t, k, "sigma", &st.sigma, false)?;
         u_out.copy_from_slice(st.u.as_slice());
@@ -391,15 +389,16 @@ impl Controller {
             &st.s,
             &mut st.u1,
         );
-        for i in 0..self.m() {
-            st.u[i] = st.u0[i] + st.u1[i];
-        }
+        num::map2_small(st.u.as_mut_slice(), st.u0.as_slice(), st.u1.as_slice(), |a, b| {
+            a + b
+        });
         self.check(t, k, "u", &st.u, false)
     }
 
-    /// `st.f = F = B (u0 + G C A x̂) + d` and `st.gc_axd = G C (A x̂ + d)`.
+    /// `st.f = F = B (u0 + G C A x̂) + d` (plus `Ã B s` with `sliding`, the sliding-compensated
+    /// observer's drift) and `st.gc_axd = G C (A x̂ + d)`.
     #[inline(always)]
-    fn drift(&self, st: &mut State, t: f64) {
+    fn drift(&self, st: &mut State, t: f64, sliding: bool) {
         let m = self.m();
         self.plant
             .gca_into(st.x_hat.as_slice(), st.gcax.as_mut_slice());
@@ -416,12 +415,22 @@ impl Controller {
                 st.d.as_slice()
             }
         };
-        for i in 0..m {
-            st.gc_axd[i] += st.gcax[i];
-            st.gcax[i] += st.u0[i];
+        if m == 1 {
+            // (No loop for one input.)
+            st.gc_axd[0] += st.gcax[0];
+            st.gcax[0] += st.u0[0];
+        } else {
+            for i in 0..m {
+                st.gc_axd[i] += st.gcax[i];
+                st.gcax[i] += st.u0[i];
+            }
         }
-        num::copy_small(st.f.as_mut_slice(), d);
-        self.plant.add_b(st.gcax.as_slice(), st.f.as_mut_slice());
+        let (g, f) = (st.gcax.as_slice(), st.f.as_mut_slice());
+        if sliding {
+            self.plant.drift_into(d, g, st.s.as_slice(), f);
+        } else {
+            self.plant.base_plus_b(d, g, f);
+        }
     }
 }
 

@@ -56,6 +56,8 @@ pub struct StackedPlant {
     cb_op: num::DenseOp,
     pub(crate) g_rm: Vec<f64>,
     atb_op: num::DenseOp,
+    /// `[B, Ã B]` by columns when n̄ < [`num::COLUMN_FORM_ROWS`] (the drift in one pass).
+    b_atb_op: Option<num::DenseOp>,
 }
 
 impl StackedPlant {
@@ -159,6 +161,12 @@ impl StackedPlant {
             cb_op: num::DenseOp::new(&cb),
             g_rm: rm(&g),
             atb_op: num::DenseOp::new(&atb),
+            b_atb_op: (n < num::COLUMN_FORM_ROWS).then(|| {
+                let mut bb = DMatrix::zeros(n, 2 * m);
+                bb.columns_mut(0, m).copy_from(&b);
+                bb.columns_mut(m, m).copy_from(&atb);
+                num::DenseOp::new(&bb)
+            }),
             blocks,
             x_off,
             y_off,
@@ -334,6 +342,34 @@ impl StackedPlant {
     #[inline(always)]
     pub fn add_a_tilde_b(&self, alpha: f64, v: &[f64], out: &mut [f64]) {
         self.atb_op.apply_acc_inline(alpha, v, out);
+    }
+
+    /// `out = base + B v` (v: m): [`Self::add_b`] on a copy of `base`, in one pass.
+    #[inline(always)]
+    pub fn base_plus_b(&self, base: &[f64], v: &[f64], out: &mut [f64]) {
+        self.b_op.apply_from_inline(base, 1.0, v, out);
+    }
+
+    /// `out = d + B g + (Ã B) s` (g, s: m): [`Self::base_plus_b`] then [`Self::add_a_tilde_b`]
+    /// (the same operations in the same order), in one pass below 32 states.
+    #[inline(always)]
+    pub fn drift_into(&self, d: &[f64], g: &[f64], s: &[f64], out: &mut [f64]) {
+        let m = self.m;
+        if let (Some(op), true) = (&self.b_atb_op, m <= 8 && g.len() == m && s.len() == m) {
+            let mut gs = [0.0; 16];
+            for i in 0..m {
+                (gs[i], gs[m + i]) = (g[i], s[i]);
+            }
+            return op.apply_from_inline(d, 1.0, &gs[..2 * m], out);
+        }
+        self.base_plus_b(d, g, out);
+        self.add_a_tilde_b(1.0, s, out);
+    }
+
+    /// `out = y − (C B) v` (v: m, y and out: p̄): [`Self::sub_cb`] on a copy of y, in one pass.
+    #[inline(always)]
+    pub fn y_minus_cb(&self, y: &[f64], v: &[f64], out: &mut [f64]) {
+        self.cb_op.apply_from_inline(y, -1.0, v, out);
     }
 
     /// `out −= (C B) v` (v: m, out: p̄).

@@ -271,6 +271,35 @@ impl DenseOp {
     }
 }
 
+impl DenseOp {
+    /// `out = base + alpha · M x`: [`Self::apply_acc_inline`] on a copy of `base` (the same
+    /// operations in the same order), in one pass for the column form.
+    #[inline(always)]
+    pub fn apply_from_inline(&self, base: &[f64], alpha: f64, x: &[f64], out: &mut [f64]) {
+        if self.by_columns && base.len() == out.len() {
+            macro_rules! arms {
+                ($($r:literal),*) => {
+                    match out.len() {
+                        $( $r => {
+                            let acc: [f64; $r] = base.try_into().expect("rows");
+                            let out: &mut [f64; $r] = out.try_into().expect("rows");
+                            *out = cm_fixed_from::<$r>(acc, alpha, &self.v, x);
+                            return;
+                        } )*
+                        _ => {}
+                    }
+                };
+            }
+            arms!(
+                1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
+                24, 25, 26, 27, 28, 29, 30, 31
+            );
+        }
+        out.copy_from_slice(base);
+        self.apply_acc_inline(alpha, x, out)
+    }
+}
+
 /// [`mat_vec`] forced inline at the caller (the small products of every sample, G y and
 /// G C A x̂ with m = 1): the same operations in the same order.
 #[inline(always)]
@@ -283,8 +312,8 @@ pub fn mat_vec_inline(m: &[f64], x: &[f64], out: &mut [f64]) {
         }
         return;
     }
-    for (o, row) in out.iter_mut().zip(m.chunks_exact(c)) {
-        *o = dot_small(row, x);
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = dot_small(&m[i * c..(i + 1) * c], x);
     }
 }
 
@@ -338,6 +367,40 @@ pub fn copy_small(dst: &mut [f64], src: &[f64]) {
         26, 27, 28, 29, 30, 31
     );
     dst.copy_from_slice(src)
+}
+
+/// `out_i = f(a_i, b_i)` over `out.len()` entries, the length fixed below 32 (the step's
+/// vectors of m numbers: no vector loop set-up for one or two entries), forced inline.
+///
+/// # Panics
+/// If `a` or `b` is shorter than `out`.
+#[inline(always)]
+pub fn map2_small(out: &mut [f64], a: &[f64], b: &[f64], f: impl Fn(f64, f64) -> f64) {
+    #[inline(always)]
+    fn fixed<const N: usize>(o: &mut [f64], a: &[f64], b: &[f64], f: impl Fn(f64, f64) -> f64) {
+        let o: &mut [f64; N] = o.try_into().expect("length");
+        let a: &[f64; N] = a[..N].try_into().expect("length");
+        let b: &[f64; N] = b[..N].try_into().expect("length");
+        for i in 0..N {
+            o[i] = f(a[i], b[i]);
+        }
+    }
+    macro_rules! arms {
+        ($($n:literal),*) => {
+            match out.len() {
+                $( $n => return fixed::<$n>(out, a, b, f), )*
+                _ => {}
+            }
+        };
+    }
+    arms!(
+        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+        26, 27, 28, 29, 30, 31
+    );
+    let (a, b) = (&a[..out.len()], &b[..out.len()]);
+    for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
+        *o = f(*a, *b);
+    }
 }
 
 /// [`norm`] by [`dot_small`] (forced inline; the same number).
@@ -691,27 +754,50 @@ impl SmallUpdate {
     /// the shape dispatched once; false (nothing written) without uniform blocks.
     #[inline]
     pub fn c_into(&self, x: &[f64], out: &mut [f64]) -> bool {
+        self.c_map(x, None, out)
+    }
+
+    /// `out = y − C x` ([`Self::c_into`]'s sums subtracted from y as they are formed: the
+    /// numbers of `c_into` then `y − out`); false (nothing written) without uniform blocks.
+    #[inline]
+    pub fn c_residual(&self, x: &[f64], y: &[f64], out: &mut [f64]) -> bool {
+        self.c_map(x, Some(y), out)
+    }
+
+    #[inline(always)]
+    fn c_map(&self, x: &[f64], y: Option<&[f64]>, out: &mut [f64]) -> bool {
         let Some((c, pa, na)) = &self.c_blocks else {
             return false;
         };
         #[inline(always)]
-        fn uni<const R: usize, const C: usize>(c: &[f64], x: &[f64], out: &mut [f64]) {
+        fn uni<const R: usize, const C: usize>(
+            c: &[f64],
+            x: &[f64],
+            y: Option<&[f64]>,
+            out: &mut [f64],
+        ) {
             // (Indices, not zipped chunks: the 36 shapes in one function leave zip uninlined.)
             for b in 0..out.len() / R {
                 let blk = &c[b * R * C..(b + 1) * R * C];
-                mv_fixed::<R, C>(blk, &x[b * C..(b + 1) * C], &mut out[b * R..(b + 1) * R]);
+                let o = &mut out[b * R..(b + 1) * R];
+                mv_fixed::<R, C>(blk, &x[b * C..(b + 1) * C], o);
+                if let Some(y) = y {
+                    for (o, y) in o.iter_mut().zip(&y[b * R..(b + 1) * R]) {
+                        *o = y - *o;
+                    }
+                }
             }
         }
         macro_rules! shapes {
             ($($r:literal),*) => {
                 match (*pa, *na) {
                     $(
-                        ($r, 1) => uni::<$r, 1>(c, x, out),
-                        ($r, 2) => uni::<$r, 2>(c, x, out),
-                        ($r, 3) => uni::<$r, 3>(c, x, out),
-                        ($r, 4) => uni::<$r, 4>(c, x, out),
-                        ($r, 5) => uni::<$r, 5>(c, x, out),
-                        ($r, 6) => uni::<$r, 6>(c, x, out),
+                        ($r, 1) => uni::<$r, 1>(c, x, y, out),
+                        ($r, 2) => uni::<$r, 2>(c, x, y, out),
+                        ($r, 3) => uni::<$r, 3>(c, x, y, out),
+                        ($r, 4) => uni::<$r, 4>(c, x, y, out),
+                        ($r, 5) => uni::<$r, 5>(c, x, y, out),
+                        ($r, 6) => uni::<$r, 6>(c, x, y, out),
                     )*
                     _ => return false,
                 }
@@ -833,14 +919,19 @@ impl pulp::WithSimd for SmallKernel<'_> {
 #[inline(always)]
 fn cm_fixed<const R: usize>(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
     let out: &mut [f64; R] = out.try_into().expect("rows");
-    let mut acc = *out;
+    *out = cm_fixed_from(*out, alpha, m, x);
+}
+
+/// `acc + alpha · M x` for a column-major M of R rows (the sums of [`cm_fixed`]).
+#[inline(always)]
+fn cm_fixed_from<const R: usize>(mut acc: [f64; R], alpha: f64, m: &[f64], x: &[f64]) -> [f64; R] {
     for (col, xj) in m.as_chunks::<R>().0.iter().zip(x) {
         let a = alpha * xj;
         for i in 0..R {
             acc[i] += col[i] * a;
         }
     }
-    *out = acc;
+    acc
 }
 
 /// [`mat_vec`] for a small block (fully unrolled for up to 6×6). The shape is dispatched by

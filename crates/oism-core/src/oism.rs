@@ -45,9 +45,7 @@ pub fn sliding_variable(
     s: &mut DVector<f64>,
 ) {
     plant.g_into(y, gy.as_mut_slice());
-    for i in 0..s.len() {
-        s[i] = gy[i] + sigma[i];
-    }
+    num::map2_small(s.as_mut_slice(), gy.as_slice(), sigma.as_slice(), |g, v| g + v);
 }
 
 /// How u1 acts on s.
@@ -107,12 +105,12 @@ pub fn u1_law(law: &Switching, beta: f64, dt: f64, s: &DVector<f64>, out: &mut D
         Switching::Unit => u1(beta, s, out),
         Switching::BoundaryLayer { width } => {
             let phi = width * beta * dt;
-            let ns = num::norm(s.as_slice());
+            let ns = num::norm_small(s.as_slice());
             if ns > phi || phi <= 0.0 {
                 u1(beta, s, out);
             } else {
                 let f = -beta / phi;
-                for (o, v) in out.iter_mut().zip(s.iter()) {
+                for (o, v) in out.as_mut_slice().iter_mut().zip(s.as_slice()) {
                     *o = f * v;
                 }
             }
@@ -124,6 +122,12 @@ pub fn u1_law(law: &Switching, beta: f64, dt: f64, s: &DVector<f64>, out: &mut D
 /// (m) is supplied by the caller, who has computed it already.
 #[inline(always)]
 pub fn advance_sigma(sigma: &mut DVector<f64>, gc_ax_d: &DVector<f64>, u0: &DVector<f64>, dt: f64) {
+    let sigma = sigma.as_mut_slice();
+    if sigma.len() == 1 {
+        // (m = 1, the common case: no loop.)
+        sigma[0] += dt * (-gc_ax_d[0] - u0[0]);
+        return;
+    }
     for i in 0..sigma.len() {
         sigma[i] += dt * (-gc_ax_d[i] - u0[i]);
     }

@@ -870,16 +870,14 @@ impl FiniteTime {
     /// `x̃ += J (s_k − s_{k−1})` (`s(0) = 0`, so nothing at k = 0).
     #[inline]
     pub(crate) fn sliding_input(&self, fs: &mut FiniteTimeState, s: &[f64], x_tilde: &mut [f64]) {
-        for ((d, a), b) in fs.ds.iter_mut().zip(s).zip(&fs.s_prev) {
-            *d = a - b;
-        }
+        num::map2_small(&mut fs.ds, s, &fs.s_prev, |a, b| a - b);
         num::copy_small(&mut fs.s_prev, s);
         self.hold.apply_acc_inline(1.0, &fs.ds, x_tilde);
     }
 
     /// The estimate at sample k from `e_y = y_o − C x̃`: the windows' sums, a completed
     /// window's estimate checked against the running one, the output residual checked at the
-    /// last window's points, and `x̂ += clip(r̂, b(t))` (x̂ holds x̃ on entry).
+    /// last window's points, and `x̂ = x̃ + clip(r̂, b(t))` (or x̃ without an estimate).
     #[inline]
     pub(crate) fn estimate(
         &self,
@@ -888,6 +886,7 @@ impl FiniteTime {
         k: usize,
         t: f64,
         ey: &[f64],
+        x_tilde: &[f64],
         x_hat: &mut [f64],
     ) {
         let fall_back = |fs: &mut FiniteTimeState| {
@@ -922,7 +921,9 @@ impl FiniteTime {
                 }
             }
         }
-        let Some(cur) = fs.window else { return };
+        let Some(cur) = fs.window else {
+            return num::copy_small(x_hat, x_tilde);
+        };
         // The data against the estimate: |e_y − C r̂| beyond the window's tolerance drops it
         // (x̂ = x̃ for the rest of the run; the loop's β covers the prior then). Checked at the
         // last window's points (every Δ samples).
@@ -938,15 +939,15 @@ impl FiniteTime {
             let res = num::sqrt(res);
             if res.is_nan() || res > tol {
                 fall_back(fs);
-                return;
+                return num::copy_small(x_hat, x_tilde);
             }
         }
         // x̂ = x̃ + clip(r̂, b(t)): never farther from x than the prior's bound allows.
         let nr = num::norm_small(&fs.rhat);
         let b = self.bound.eval(t);
         let c = if nr > b { b / nr } else { 1.0 };
-        for (x, r) in x_hat.iter_mut().zip(&fs.rhat) {
-            *x += c * r;
+        for ((x, xt), r) in x_hat.iter_mut().zip(x_tilde).zip(&fs.rhat) {
+            *x = xt + c * r;
         }
     }
 
@@ -1037,6 +1038,20 @@ impl FiniteTime {
                 }
                 plant.c_into(x, out)
             }
+        }
+    }
+
+    /// `out = y − C x` (p̄): [`Self::c_into`]'s numbers subtracted from y.
+    #[inline]
+    pub(crate) fn output_error(&self, plant: &StackedPlant, x: &[f64], y: &[f64], out: &mut [f64]) {
+        if let Some(s) = self.dense.as_ref().and_then(|d| d.small.as_ref()) {
+            if s.c_residual(x, y, out) {
+                return;
+            }
+        }
+        self.c_into(plant, x, out);
+        for (e, y) in out.iter_mut().zip(y) {
+            *e = y - *e;
         }
     }
 

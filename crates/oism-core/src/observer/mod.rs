@@ -568,20 +568,22 @@ impl Observer {
         x_hat_o: &mut DVector<f64>,
     ) {
         let p = plant.p();
+        let (xt, ey) = (st.x_tilde.as_slice(), st.ey.as_mut_slice());
         match &self.estimator {
-            Estimator::FiniteTime(ft) => {
-                ft.c_into(plant, st.x_tilde.as_slice(), st.ey.as_mut_slice())
+            Estimator::FiniteTime(ft) => ft.output_error(plant, xt, y_o.as_slice(), ey),
+            _ => {
+                plant.c_into(xt, ey);
+                for (e, y) in ey.iter_mut().zip(y_o.as_slice()) {
+                    *e = y - *e;
+                }
             }
-            _ => plant.c_into(st.x_tilde.as_slice(), st.ey.as_mut_slice()),
         }
-        for (e, y) in st.ey.as_mut_slice().iter_mut().zip(y_o.as_slice()) {
-            *e = y - *e;
-        }
-        num::copy_small(x_hat_o.as_mut_slice(), st.x_tilde.as_slice());
         let levels: &[DVector<f64>] = match (&self.estimator, &mut st.estimator) {
             (Estimator::FiniteTime(ft), EstimatorState::FiniteTime(fs)) => {
+                // x̂ = x̃ + clip(r̂) written there (one pass).
                 let t = st.k as f64 * self.dt;
-                ft.estimate(plant, fs, st.k, t, st.ey.as_slice(), x_hat_o.as_mut_slice());
+                let (ey, xt) = (st.ey.as_slice(), st.x_tilde.as_slice());
+                ft.estimate(plant, fs, st.k, t, ey, xt, x_hat_o.as_mut_slice());
                 return;
             }
             (Estimator::UnitVector { .. }, EstimatorState::UnitVector(h)) => &h.est,
@@ -589,6 +591,9 @@ impl Observer {
             (Estimator::Differentiator(_), EstimatorState::Differentiator(d)) => &d.dz[1..],
             _ => mismatched(),
         };
+        x_hat_o
+            .as_mut_slice()
+            .copy_from_slice(st.x_tilde.as_slice());
         let vbig = st.vbig.as_mut_slice();
         vbig[..p].copy_from_slice(st.ey.as_slice());
         for (k, v) in levels.iter().enumerate() {
