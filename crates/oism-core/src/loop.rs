@@ -389,9 +389,12 @@ impl Controller {
             &st.s,
             &mut st.u1,
         );
-        num::map2_small(st.u.as_mut_slice(), st.u0.as_slice(), st.u1.as_slice(), |a, b| {
-            a + b
-        });
+        num::map2_small(
+            st.u.as_mut_slice(),
+            st.u0.as_slice(),
+            st.u1.as_slice(),
+            |a, b| a + b,
+        );
         self.check(t, k, "u", &st.u, false)
     }
 

@@ -45,7 +45,9 @@ pub fn sliding_variable(
     s: &mut DVector<f64>,
 ) {
     plant.g_into(y, gy.as_mut_slice());
-    num::map2_small(s.as_mut_slice(), gy.as_slice(), sigma.as_slice(), |g, v| g + v);
+    num::map2_small(s.as_mut_slice(), gy.as_slice(), sigma.as_slice(), |g, v| {
+        g + v
+    });
 }
 
 /// How u1 acts on s.

@@ -148,7 +148,11 @@ impl Table {
         // `TableView::locate`'s numbers without the view (the loop evaluates β(t) and b(t)
         // every sample): the row count without a division for one column, the index
         // conversions through i64 (exact and equal to usize's: rows < 2⁶³; one instruction).
-        let rows = if self.width == 1 { v.len() } else { self.rows() };
+        let rows = if self.width == 1 {
+            v.len()
+        } else {
+            self.rows()
+        };
         let top = (rows - 1) as i64 as f64;
         let mut s = (t - self.t0) / self.h;
         if s < 0.0 {
