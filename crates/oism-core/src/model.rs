@@ -56,8 +56,6 @@ pub struct StackedPlant {
     cb_op: num::DenseOp,
     pub(crate) g_rm: Vec<f64>,
     atb_op: num::DenseOp,
-    /// `[B, Ã B]` by columns when n̄ < [`num::COLUMN_FORM_ROWS`] (the drift in one pass).
-    b_atb_op: Option<num::DenseOp>,
 }
 
 impl StackedPlant {
@@ -161,12 +159,6 @@ impl StackedPlant {
             cb_op: num::DenseOp::new(&cb),
             g_rm: rm(&g),
             atb_op: num::DenseOp::new(&atb),
-            b_atb_op: (n < num::COLUMN_FORM_ROWS).then(|| {
-                let mut bb = DMatrix::zeros(n, 2 * m);
-                bb.columns_mut(0, m).copy_from(&b);
-                bb.columns_mut(m, m).copy_from(&atb);
-                num::DenseOp::new(&bb)
-            }),
             blocks,
             x_off,
             y_off,
@@ -354,16 +346,7 @@ impl StackedPlant {
     /// (the same operations in the same order), in one pass below 32 states.
     #[inline(always)]
     pub fn drift_into(&self, d: &[f64], g: &[f64], s: &[f64], out: &mut [f64]) {
-        let m = self.m;
-        if let (Some(op), true) = (&self.b_atb_op, m <= 8 && g.len() == m && s.len() == m) {
-            let mut gs = [0.0; 16];
-            for i in 0..m {
-                (gs[i], gs[m + i]) = (g[i], s[i]);
-            }
-            return op.apply_from_inline(d, 1.0, &gs[..2 * m], out);
-        }
-        self.base_plus_b(d, g, out);
-        self.add_a_tilde_b(1.0, s, out);
+        num::DenseOp::apply2_from_inline(d, (&self.b_op, g), (&self.atb_op, s), out);
     }
 
     /// `out = y − (C B) v` (v: m, y and out: p̄): [`Self::sub_cb`] on a copy of y, in one pass.
@@ -502,6 +485,46 @@ mod tests {
         // H⁺ H = I
         assert!((sp.h_pinv() * sp.h() - DMatrix::<f64>::identity(9, 9)).amax() < 1e-10);
         assert_eq!(sp.plant_of_state(4), 1);
+    }
+
+    /// The step's one-pass products (`y − C B s`, `d + B g + Ã B s`) give the numbers of the
+    /// separate ones bit for bit, below and above 32 states, for one and two inputs.
+    #[test]
+    fn one_pass_products_equal_the_separate_ones() {
+        let two_inputs = |mut e: Vec<PlantBlocks>| {
+            for (k, p) in e.iter_mut().enumerate() {
+                let f = 1.0 + 0.1 * k as f64;
+                p.b = DMatrix::from_row_slice(3, 2, &[0.0, 0.1, f, 0.3, 0.2, 1.0]);
+            }
+            e
+        };
+        let many = |n: usize| (0..n).flat_map(|_| example()).collect::<Vec<_>>();
+        for blocks in [
+            example(),
+            many(12),
+            two_inputs(example()),
+            two_inputs(many(12)),
+        ] {
+            let sp = StackedPlant::new(blocks).unwrap();
+            let (n, p, m) = (sp.n(), sp.p(), sp.m());
+            let v = |len: usize, f: f64| {
+                (0..len)
+                    .map(|i| ((i as f64 + 1.0) * f).sin())
+                    .collect::<Vec<_>>()
+            };
+            let (d, g, s, y) = (v(n, 0.7), v(m, 1.3), v(m, -0.4), v(p, 0.9));
+            let mut want = d.clone();
+            sp.add_b(&g, &mut want);
+            sp.add_a_tilde_b(1.0, &s, &mut want);
+            let mut got = vec![0.0; n];
+            sp.drift_into(&d, &g, &s, &mut got);
+            assert_eq!(got, want, "n = {n}, m = {m}");
+            let mut want = y.clone();
+            sp.sub_cb(&s, &mut want);
+            let mut got = vec![0.0; p];
+            sp.y_minus_cb(&y, &s, &mut got);
+            assert_eq!(got, want, "n = {n}, m = {m}");
+        }
     }
 
     #[test]

@@ -272,6 +272,40 @@ impl DenseOp {
 }
 
 impl DenseOp {
+    /// `out = base + M1 x1 + M2 x2`: [`Self::apply_from_inline`] with M1 then
+    /// [`Self::apply_acc_inline`] with M2 (alpha = 1; the same operations in the same order), in
+    /// one pass when both are stored by columns.
+    #[inline(always)]
+    pub fn apply2_from_inline(
+        base: &[f64],
+        (m1, x1): (&DenseOp, &[f64]),
+        (m2, x2): (&DenseOp, &[f64]),
+        out: &mut [f64],
+    ) {
+        if m1.by_columns && m2.by_columns && base.len() == out.len() {
+            macro_rules! arms {
+                ($($r:literal),*) => {
+                    match out.len() {
+                        $( $r => {
+                            let acc: [f64; $r] = base.try_into().expect("rows");
+                            let acc = cm_fixed_from::<$r>(acc, 1.0, &m1.v, x1);
+                            let out: &mut [f64; $r] = out.try_into().expect("rows");
+                            *out = cm_fixed_from::<$r>(acc, 1.0, &m2.v, x2);
+                            return;
+                        } )*
+                        _ => {}
+                    }
+                };
+            }
+            arms!(
+                1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
+                24, 25, 26, 27, 28, 29, 30, 31
+            );
+        }
+        m1.apply_from_inline(base, 1.0, x1, out);
+        m2.apply_acc_inline(1.0, x2, out)
+    }
+
     /// `out = base + alpha · M x`: [`Self::apply_acc_inline`] on a copy of `base` (the same
     /// operations in the same order), in one pass for the column form.
     #[inline(always)]
@@ -310,6 +344,11 @@ pub fn mat_vec_inline(m: &[f64], x: &[f64], out: &mut [f64]) {
         for (o, mv) in out.iter_mut().zip(&m[..r]) {
             *o = mv * x0;
         }
+        return;
+    }
+    if out.len() == 1 {
+        // (One row, m = 1: no loop.)
+        out[0] = dot_small(&m[..c], x);
         return;
     }
     for (i, o) in out.iter_mut().enumerate() {
@@ -1176,5 +1215,97 @@ mod decomposition_tests {
         assert_eq!(rank(&DMatrix::zeros(2, 2)), 0);
         assert_eq!(pinv(&DMatrix::zeros(2, 3)), DMatrix::zeros(3, 2));
         assert_eq!(singular_values(&DMatrix::zeros(0, 3)).len(), 0);
+    }
+}
+
+#[cfg(test)]
+mod short_vector_tests {
+    use super::*;
+    use alloc::{vec, vec::Vec};
+
+    /// Deterministic entries in [−1, 1), with signed zeros, a huge and a tiny value mixed in.
+    fn entries(seed: &mut u64, n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|_| {
+                *seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let r = (*seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+                match *seed >> 60 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => r * 1e300,
+                    3 => r * 1e-300,
+                    _ => r,
+                }
+            })
+            .collect()
+    }
+
+    fn same(a: &[f64], b: &[f64]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    /// The fixed-length kernels of the step give the general kernels' numbers bit for bit, at
+    /// every length below, at and above the fixed ones.
+    #[test]
+    fn the_short_vector_kernels_equal_the_general_ones_bit_for_bit() {
+        let mut seed = 3;
+        for n in 0..40 {
+            for _ in 0..25 {
+                let (a, b) = (entries(&mut seed, n), entries(&mut seed, n));
+                assert!(same(&[dot_small(&a, &b)], &[dot(&a, &b)]), "dot {n}");
+                assert!(same(&[norm_small(&a)], &[norm(&a)]), "norm {n}");
+                let mut c = entries(&mut seed, n);
+                copy_small(&mut c, &a);
+                assert!(same(&c, &a), "copy {n}");
+                map2_small(&mut c, &a, &b, |x, y| x - y);
+                let want: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x - y).collect();
+                assert!(same(&c, &want), "map2 {n}");
+            }
+        }
+    }
+
+    /// `apply_from_inline` is `apply_acc_inline` on a copy of the base, in both storage forms.
+    #[test]
+    fn apply_from_equals_a_copy_then_apply_acc() {
+        let mut seed = 5;
+        for rows in [1, 2, 6, 9, 31, 32, 40] {
+            for cols in [1, 2, 3, 5] {
+                let m = DMatrix::from_column_slice(rows, cols, &entries(&mut seed, rows * cols));
+                let op = DenseOp::new(&m);
+                for alpha in [1.0, -1.0, 0.37] {
+                    let (x, base) = (entries(&mut seed, cols), entries(&mut seed, rows));
+                    let mut want = base.clone();
+                    op.apply_acc_inline(alpha, &x, &mut want);
+                    let mut got = vec![7.0; rows];
+                    op.apply_from_inline(&base, alpha, &x, &mut got);
+                    assert!(same(&got, &want), "{rows}x{cols} α = {alpha}");
+                }
+            }
+        }
+    }
+
+    /// `c_residual` is `y − c_into` for every uniform block shape.
+    #[test]
+    fn the_output_residual_equals_y_minus_c_x() {
+        let mut seed = 11;
+        for (pa, na, blocks) in [(2, 3, 3), (1, 4, 5), (3, 2, 2), (6, 5, 1)] {
+            let (n, p) = (na * blocks, pa * blocks);
+            let sq = |s: &mut u64| DMatrix::from_column_slice(n, n, &entries(s, n * n));
+            let l = DMatrix::from_column_slice(n, p, &entries(&mut seed, n * p));
+            let (e, g, f) = (sq(&mut seed), sq(&mut seed), sq(&mut seed));
+            let c = entries(&mut seed, pa * na * blocks);
+            let su = SmallUpdate::new(&l, &e, &g, &f)
+                .expect("small")
+                .with_c_blocks(c, pa, na);
+            let (x, y) = (entries(&mut seed, n), entries(&mut seed, p));
+            let mut cx = vec![0.0; p];
+            assert!(su.c_into(&x, &mut cx));
+            let want: Vec<f64> = y.iter().zip(&cx).map(|(y, c)| y - c).collect();
+            let mut got = vec![0.0; p];
+            assert!(su.c_residual(&x, &y, &mut got));
+            assert!(same(&got, &want), "{pa}x{na} x {blocks}");
+        }
     }
 }

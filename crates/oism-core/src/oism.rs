@@ -112,9 +112,8 @@ pub fn u1_law(law: &Switching, beta: f64, dt: f64, s: &DVector<f64>, out: &mut D
                 u1(beta, s, out);
             } else {
                 let f = -beta / phi;
-                for (o, v) in out.as_mut_slice().iter_mut().zip(s.as_slice()) {
-                    *o = f * v;
-                }
+                let s = s.as_slice();
+                num::map2_small(out.as_mut_slice(), s, s, |v, _| f * v);
             }
         }
     }

@@ -195,6 +195,34 @@ mod tests {
         assert_eq!(o, [2.0, 5.0]);
     }
 
+    /// `Table::eval1` (the loop's β(t), b(t)) gives the numbers of the view's lookup bit for bit:
+    /// inside, at the nodes, outside the grid, at NaN; linear and Hermite; from 2 to 700 rows.
+    #[test]
+    fn eval1_equals_the_views_lookup() {
+        for rows in [2usize, 3, 17, 501, 700] {
+            let vals: alloc::vec::Vec<f64> =
+                (0..rows).map(|i| (i as f64 * 0.37).sin() + 1.5).collect();
+            let slopes = vals.iter().map(|v| v.cos()).collect();
+            let lin = Table::new(-0.25, 0.013, 1, vals).unwrap();
+            let her = lin.clone().with_slopes(slopes).unwrap();
+            let end = -0.25 + 0.013 * (rows - 1) as f64;
+            let mut ts: alloc::vec::Vec<f64> = (0..400)
+                .map(|k| -0.5 + (end + 0.5) * k as f64 / 397.0)
+                .collect();
+            ts.extend((0..rows).map(|i| -0.25 + 0.013 * i as f64));
+            ts.extend([f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0, 1e300]);
+            for tab in [&lin, &her] {
+                for &t in &ts {
+                    let (a, b) = (tab.eval1(t), tab.view().eval1(t));
+                    assert!(
+                        a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                        "{rows} {t}"
+                    );
+                }
+            }
+        }
+    }
+
     /// With slopes, a cubic is reproduced exactly between nodes (Hermite is exact to degree 3),
     /// where linear interpolation is off by O(h²).
     #[test]
