@@ -78,6 +78,219 @@ pub struct Controller {
     observer: Observer,
     /// `G C d` when d is constant.
     gcd_const: Option<Vec<f64>>,
+    /// The Hermite schedule interval by interval, four rows side by side (None: other tables).
+    hermite: Option<HermiteIntervals>,
+}
+
+/// A cubic Hermite gain schedule laid out for `lq_control`: for interval i and input r, the
+/// n̄ + 1 entries of K's row r then k_r, each as `[a, b, a', b']` (rows i, i+1 and their
+/// slopes), so the four dot products run one per lane over contiguous memory.
+#[derive(Debug, Clone)]
+struct HermiteIntervals {
+    t0: f64,
+    h: f64,
+    rows: usize,
+    n: usize,
+    m: usize,
+    data: Vec<[f64; 4]>,
+    /// AVX2 when the CPU has it (runtime detection needs `std`).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    simd: Option<pulp::x86::V3>,
+}
+
+/// The widest n̄ whose schedule gets [`HermiteIntervals`] (each table row is stored twice;
+/// above this the lookup is a small part of the step).
+const HERMITE_LANES_MAX: usize = 31;
+
+impl HermiteIntervals {
+    fn new(tab: &Table, n: usize, m: usize) -> Option<Self> {
+        let rows = tab.rows();
+        if !tab.is_hermite() || rows < 2 || n == 0 || n > HERMITE_LANES_MAX {
+            return None;
+        }
+        let mut data = Vec::with_capacity((rows - 1) * m * (n + 1));
+        for i0 in 0..rows - 1 {
+            let (a, b) = (tab.row(i0), tab.row(i0 + 1));
+            let (da, db) = (tab.slope_row(i0), tab.slope_row(i0 + 1));
+            for r in 0..m {
+                for j in (r * n..(r + 1) * n).chain([m * n + r]) {
+                    data.push([a[j], b[j], da[j], db[j]]);
+                }
+            }
+        }
+        Some(HermiteIntervals {
+            t0: tab.t0,
+            h: tab.h,
+            rows,
+            n,
+            m,
+            data,
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            simd: pulp::x86::V3::try_new(),
+        })
+    }
+
+    /// `out = −(K(t) x + k(t))`: [`Table::locate`]'s interval and weight, then per input
+    /// `−(c0 (a·x + a_k) + c1 (b·x + b_k) + c2 (a'·x + a'_k) + c3 (b'·x + b'_k))`, each dot
+    /// product exactly `num::dot` (the whole lookup compiled for AVX2 when the CPU has it).
+    #[inline(always)]
+    fn u0(&self, t: f64, x: &[f64], out: &mut [f64]) {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(s) = self.simd {
+            return pulp::Simd::vectorize(
+                s,
+                v3::U0 {
+                    s,
+                    hi: self,
+                    t,
+                    x,
+                    out,
+                },
+            );
+        }
+        let (blk, c) = self.lookup(t);
+        hermite_u0(blk, &x[..self.n], c, &mut out[..self.m])
+    }
+
+    /// The interval's block and the Hermite weights at t.
+    #[inline(always)]
+    fn lookup(&self, t: f64) -> (&[[f64; 4]], [f64; 4]) {
+        let view = crate::embedded::TableView {
+            t0: self.t0,
+            h: self.h,
+            rows: self.rows,
+            width: 0,
+            values: &[],
+            slopes: &[],
+        };
+        let (i0, w) = view.locate(t);
+        let len = self.m * (self.n + 1);
+        (
+            &self.data[i0 * len..(i0 + 1) * len],
+            crate::schedule::hermite_weights(w, self.h),
+        )
+    }
+}
+
+/// n̄ fixed at compile time up to [`HERMITE_LANES_MAX`] (the loops unrolled).
+macro_rules! fixed_n {
+    ($f:ident, $n:expr, $($arg:expr),*) => {
+        fixed_n!(@arms $f, $n, ($($arg),*); 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16,
+            17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31)
+    };
+    (@arms $f:ident, $n:expr, $args:tt; $($k:literal),*) => {
+        match $n {
+            $( $k => fixed_n!(@call $f, $k, $args), )*
+            _ => unreachable!("n̄ ≤ HERMITE_LANES_MAX"),
+        }
+    };
+    (@call $f:ident, $k:literal, ($($arg:expr),*)) => { $f::<$k>($($arg),*) };
+}
+
+/// [`HermiteIntervals::u0`]'s sums, one lane of `[f64; 4]` per row.
+#[inline(always)]
+fn hermite_u0(blk: &[[f64; 4]], x: &[f64], c: [f64; 4], out: &mut [f64]) {
+    #[inline(always)]
+    fn fixed<const N: usize>(blk: &[[f64; 4]], x: &[f64], c: [f64; 4], out: &mut [f64]) {
+        let x: &[f64; N] = x.try_into().expect("n̄");
+        for (r, o) in out.iter_mut().enumerate() {
+            let b = &blk[r * (N + 1)..(r + 1) * (N + 1)];
+            let l = hermite_lanes::<N>(b[..N].try_into().expect("n̄"), &b[N], x);
+            *o = -(c[0] * l[0] + c[1] * l[1] + c[2] * l[2] + c[3] * l[3]);
+        }
+    }
+    fixed_n!(fixed, x.len(), blk, x, c, out)
+}
+
+/// [`hermite_u0`] in AVX2 vectors (the same lane-wise operations: plain multiplies and adds).
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+mod v3 {
+    use pulp::{f64x4, x86::V3, Simd};
+
+    pub(super) struct U0<'a> {
+        pub s: V3,
+        pub hi: &'a super::HermiteIntervals,
+        pub t: f64,
+        pub x: &'a [f64],
+        pub out: &'a mut [f64],
+    }
+
+    impl pulp::WithSimd for U0<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, _: S) {
+            let (blk, c) = self.hi.lookup(self.t);
+            let (x, out) = (&self.x[..self.hi.n], &mut self.out[..self.hi.m]);
+            u0(self.s, blk, x, c, out)
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn u0(s: V3, blk: &[[f64; 4]], x: &[f64], c: [f64; 4], out: &mut [f64]) {
+        #[inline(always)]
+        fn fixed<const N: usize>(s: V3, blk: &[[f64; 4]], x: &[f64], c: [f64; 4], out: &mut [f64]) {
+            let x: &[f64; N] = x.try_into().expect("n̄");
+            let rows = V3::as_simd_f64s(blk.as_flattened()).0;
+            let cv: f64x4 = pulp::cast(c);
+            let zero = s.splat_f64s(0.0);
+            let mac = |t: f64x4, r: f64x4, xj: f64| s.add_f64s(t, s.mul_f64s(r, s.splat_f64s(xj)));
+            for (r, o) in out.iter_mut().enumerate() {
+                let b = &rows[r * (N + 1)..(r + 1) * (N + 1)];
+                let mut t = zero;
+                if N < 8 {
+                    for j in 0..N {
+                        t = mac(t, b[j], x[j]);
+                    }
+                } else {
+                    let mut acc = [zero; 4];
+                    for q in 0..N / 4 * 4 {
+                        acc[q % 4] = mac(acc[q % 4], b[q], x[q]);
+                    }
+                    t = s.add_f64s(s.add_f64s(acc[0], acc[2]), s.add_f64s(acc[1], acc[3]));
+                    for j in N / 4 * 4..N {
+                        t = mac(t, b[j], x[j]);
+                    }
+                }
+                let p = s.mul_f64s(cv, s.add_f64s(t, b[N]));
+                *o = -(p.0 + p.1 + p.2 + p.3);
+            }
+        }
+        fixed_n!(fixed, x.len(), s, blk, x, c, out)
+    }
+}
+
+/// `[r_0 · x, …, r_3 · x] + k` lane by lane, each lane exactly `num::dot(r_l, x) + k_l` (a
+/// sum from 0 below 8 terms, else four partial sums combined as `(s0 + s2) + (s1 + s3)` and
+/// the remainder added in order). Lane-wise adds and products: no fused multiply-add.
+#[inline(always)]
+fn hermite_lanes<const N: usize>(rows: &[[f64; 4]; N], k: &[f64; 4], x: &[f64; N]) -> [f64; 4] {
+    #[inline(always)]
+    fn mac(acc: &mut [f64; 4], r: &[f64; 4], x: f64) {
+        for l in 0..4 {
+            acc[l] += r[l] * x;
+        }
+    }
+    let mut t = [0.0; 4];
+    if N < 8 {
+        for j in 0..N {
+            mac(&mut t, &rows[j], x[j]);
+        }
+    } else {
+        let mut s = [[0.0; 4]; 4];
+        for q in 0..N / 4 * 4 {
+            mac(&mut s[q % 4], &rows[q], x[q]);
+        }
+        for l in 0..4 {
+            t[l] = (s[0][l] + s[2][l]) + (s[1][l] + s[3][l]);
+        }
+        for j in N / 4 * 4..N {
+            mac(&mut t, &rows[j], x[j]);
+        }
+    }
+    for l in 0..4 {
+        t[l] += k[l];
+    }
+    t
 }
 
 impl Controller {
@@ -149,11 +362,13 @@ impl Controller {
             plant.gc_into(&config.d.values, &mut v);
             v
         });
+        let hermite = HermiteIntervals::new(&config.schedule, n, m);
         Ok(Controller {
             config,
             plant,
             observer,
             gcd_const,
+            hermite,
         })
     }
 
@@ -193,9 +408,12 @@ impl Controller {
     /// `out = −(K(t) x + k(t))`, the min-max LQ control at a given state; `row` is scratch of
     /// length `m(n̄+1)`. Allocation-free.
     pub fn lq_control(&self, t: f64, x: &[f64], row: &mut [f64], out: &mut [f64]) {
+        let _ = row; // kept for the signature: the rows are read in place
+        if let Some(hi) = &self.hermite {
+            return hi.u0(t, x, out);
+        }
         let (n, m) = (self.n(), self.m());
         let tab = &self.config.schedule;
-        let _ = row; // kept for the signature: the rows are read in place
         let x = &x[..n];
         if tab.rows() == 1 {
             let r = tab.row(0);
@@ -527,4 +745,70 @@ impl State {
 /// A list of `l` copies of a profile (convenience for configs).
 pub fn per_level(p: Profile, l: usize) -> Vec<Profile> {
     vec![p; l]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The four rows' dot products by `num::dot4`, as `lq_control` reads a Hermite table
+    /// without the interval layout.
+    fn reference(tab: &Table, n: usize, m: usize, t: f64, x: &[f64]) -> Vec<f64> {
+        let (i0, w) = tab.locate(t);
+        let c = crate::schedule::hermite_weights(w, tab.h);
+        let (a, b) = (tab.row(i0), tab.row(i0 + 1));
+        let (da, db) = (tab.slope_row(i0), tab.slope_row(i0 + 1));
+        (0..m)
+            .map(|i| {
+                let (j0, j1, k) = (i * n, (i + 1) * n, m * n + i);
+                let d = num::dot4([&a[j0..j1], &b[j0..j1], &da[j0..j1], &db[j0..j1]], x);
+                let (la, lb) = (d[0] + a[k], d[1] + b[k]);
+                let (lda, ldb) = (d[2] + da[k], d[3] + db[k]);
+                -(c[0] * la + c[1] * lb + c[2] * lda + c[3] * ldb)
+            })
+            .collect()
+    }
+
+    /// The interval layout (scalar lanes and AVX2) gives `num::dot4`'s numbers bit for bit,
+    /// at every n̄ it takes, inside and outside the grid and at its nodes.
+    #[test]
+    fn hermite_intervals_are_dot4_bit_for_bit() {
+        let mut s = 0x9e3779b97f4a7c15u64;
+        let mut f = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        for n in 1..=HERMITE_LANES_MAX {
+            for m in 1..=3 {
+                let (rows, width) = (7, m * (n + 1));
+                let v: Vec<f64> = (0..rows * width).map(|_| 10.0 * f()).collect();
+                let sl: Vec<f64> = (0..rows * width).map(|_| f()).collect();
+                let tab = Table::new(0.5, 0.25, width, v)
+                    .unwrap()
+                    .with_slopes(sl)
+                    .unwrap();
+                let hi = HermiteIntervals::new(&tab, n, m).expect("layout");
+                for t in [0.0, 0.5, 0.61, 0.75, 1.3, 1.999, 2.0, 3.7] {
+                    let x: Vec<f64> = (0..n).map(|_| 3.0 * f()).collect();
+                    let want = reference(&tab, n, m, t, &x);
+                    let mut got = vec![0.0; m];
+                    hi.u0(t, &x, &mut got);
+                    let (blk, c) = hi.lookup(t);
+                    let mut lanes = vec![0.0; m];
+                    hermite_u0(blk, &x, c, &mut lanes);
+                    for i in 0..m {
+                        assert_eq!(got[i].to_bits(), want[i].to_bits(), "n̄ {n} m {m} t {t}");
+                        assert_eq!(lanes[i].to_bits(), want[i].to_bits(), "n̄ {n} m {m} t {t}");
+                    }
+                }
+            }
+        }
+        let one = Table::new(0.0, 1.0, 4, vec![1.0; 8]).unwrap();
+        assert!(
+            HermiteIntervals::new(&one, 3, 1).is_none(),
+            "linear: no layout"
+        );
+    }
 }
