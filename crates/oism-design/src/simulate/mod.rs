@@ -266,6 +266,23 @@ impl Trajectory {
     }
 }
 
+/// `dst = src` for a recorded row: moves inlined up to 16 numbers (not a call to memcpy).
+#[inline(always)]
+fn copy_row(dst: &mut [f64], src: &[f64]) {
+    macro_rules! arms {
+        ($($n:literal),*) => {
+            match src.len() {
+                $( $n => {
+                    let d: &mut [f64; $n] = dst.try_into().expect("row");
+                    *d = *<&[f64; $n]>::try_from(src).expect("row");
+                } )*
+                _ => dst.copy_from_slice(src),
+            }
+        };
+    }
+    arms!(1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)
+}
+
 /// The recording while the loop runs: each series a block of `cap` rows of one buffer,
 /// allocated up front (no reallocation) and filled row by row.
 struct Recorder {
@@ -310,7 +327,7 @@ impl Recorder {
         buf[next[0]] = t;
         next[0] += 1;
         for (f, at) in vecs.iter().zip(&mut next[1..4]) {
-            buf[*at..*at + f.len()].copy_from_slice(f);
+            copy_row(&mut buf[*at..*at + f.len()], f);
             *at += f.len();
         }
         // m = 1 (most systems): six stores, not six calls to memcpy (the six have width m).
@@ -323,7 +340,7 @@ impl Recorder {
             return;
         }
         for (f, at) in inputs.iter().zip(&mut next[4..]) {
-            buf[*at..*at + f.len()].copy_from_slice(f);
+            copy_row(&mut buf[*at..*at + f.len()], f);
             *at += f.len();
         }
         self.rows += 1;
@@ -502,7 +519,7 @@ pub fn simulate_with(
     // The max gap kept squared, one square root at the end: √ is monotone and correctly
     // rounded, so √(max a²) = max √(a²) bit for bit (NaN is skipped by both).
     let mut gap2 = 0.0f64;
-    let mut plant_err = vec![0.0f64; np];
+    let mut plant_err2 = vec![0.0f64; np];
     let gap_bound = summary::GapBound::new(&ctrl.config().schedule, n, m);
     // Σ |Δu1| (the chattering).
     let mut u1_tv = 0.0;
@@ -620,9 +637,10 @@ pub fn simulate_with(
                     .sum::<f64>();
                 gap2 = gap2.max(g2);
             }
-            for (e, w) in plant_err.iter_mut().zip(xo.windows(2)) {
+            // Squared, as the gap: one square root per plant at the end.
+            for (e, w) in plant_err2.iter_mut().zip(xo.windows(2)) {
                 let ea = &err[w[0]..w[1]];
-                *e = e.max(oism_core::num::norm(ea));
+                *e = e.max(oism_core::num::dot(ea, ea));
             }
         }
         if let Some(c) = costs.as_mut() {
@@ -655,7 +673,7 @@ pub fn simulate_with(
     }
     rec.finish(&mut tr);
     sm.settled_u0_gap = gap2.sqrt();
-    sm.settled_error_per_plant = plant_err;
+    sm.settled_error_per_plant = plant_err2.iter().map(|e| e.sqrt()).collect();
     // Settling time from the recorded samples.
     let tol = opts.settle_tol.unwrap_or(0.05 * sm.max_state);
     sm.settle_tol = tol;
