@@ -63,8 +63,129 @@ pub struct PlantSim {
     /// `(n_a, p_a)` when the fused layout holds plants all of one size.
     uniform: Option<(usize, usize)>,
     m: usize,
+    /// p̄ (`y` is longer on the vector path).
+    p: usize,
+    /// The uniform fused path in AVX2 vectors (x, xn and y then have 4 numbers of room at the
+    /// end: a plant's vector store reaches past its block).
+    #[cfg(target_arch = "x86_64")]
+    lanes: Option<Lanes>,
     x: Vec<f64>,
     xn: Vec<f64>,
+}
+
+/// [`fused_block`] for plants all of one size (n_a ≤ 4, p_a ≤ 4), the rows of a plant one per
+/// lane: `((0 + Φ_·0 x_0) + …) + Γ_·k (u + γ)_k … + (Δ d)_·`, then `C x` the same way, lane
+/// by lane the scalar kernel's operations in its order (no fused multiply-add), so its numbers.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Debug)]
+struct Lanes {
+    simd: pulp::x86::V3,
+    na: usize,
+    pa: usize,
+    /// Per plant: the columns of Φ (n_a), of Γ (m), Δ d, then of C (n_a), each in 4 lanes
+    /// (zero-padded).
+    cols: Vec<pulp::f64x4>,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes {
+    fn new(fused: &[f64], np: usize, na: usize, pa: usize, m: usize) -> Option<Self> {
+        let simd = pulp::x86::V3::try_new()?;
+        if na > 4 || pa > 4 || m > 3 || np == 0 {
+            return None;
+        }
+        let (w, stride) = (na + m + 1, na * (na + m + 1) + pa * na);
+        let mut cols = vec![];
+        for blk in fused.chunks_exact(stride).take(np) {
+            let (rows, c) = blk.split_at(na * w);
+            for j in 0..na + m + 1 {
+                let mut v = [0.0; 4];
+                for (i, vi) in v.iter_mut().enumerate().take(na) {
+                    *vi = rows[i * w + j];
+                }
+                cols.push(pulp::cast(v));
+            }
+            for j in 0..na {
+                let mut v = [0.0; 4];
+                for (i, vi) in v.iter_mut().enumerate().take(pa) {
+                    *vi = c[i * na + j];
+                }
+                cols.push(pulp::cast(v));
+            }
+        }
+        Some(Lanes { simd, na, pa, cols })
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+struct LanesJob<'a> {
+    l: &'a Lanes,
+    x: &'a [f64],
+    xn: &'a mut [f64],
+    y: &'a mut [f64],
+    ug: &'a [f64],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl pulp::WithSimd for LanesJob<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        macro_rules! arms {
+            ($(($na:literal, $m:literal)),*) => {
+                match (self.l.na, self.ug.len()) {
+                    $( ($na, $m) => self.run::<$na, $m>(), )*
+                    _ => unreachable!("n_a ≤ 4, m ≤ 3"),
+                }
+            };
+        }
+        arms!(
+            (1, 1),
+            (2, 1),
+            (3, 1),
+            (4, 1),
+            (1, 2),
+            (2, 2),
+            (3, 2),
+            (4, 2),
+            (1, 3),
+            (2, 3),
+            (3, 3),
+            (4, 3)
+        )
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl LanesJob<'_> {
+    #[inline(always)]
+    fn run<const NA: usize, const M: usize>(self) {
+        use pulp::{f64x4, Simd};
+        let s = self.l.simd;
+        let pa = self.l.pa;
+        let ug: &[f64; M] = self.ug.try_into().expect("m inputs");
+        let stride = 2 * NA + M + 1;
+        let zero = s.splat_f64s(0.0);
+        let mac = |acc: f64x4, c: f64x4, v: f64| s.add_f64s(acc, s.mul_f64s(c, s.splat_f64s(v)));
+        for (a, c) in self.l.cols.chunks_exact(stride).enumerate() {
+            let xa: &[f64; NA] = self.x[a * NA..(a + 1) * NA].try_into().expect("block");
+            let mut v = zero;
+            for j in 0..NA {
+                v = mac(v, c[j], xa[j]);
+            }
+            for k in 0..M {
+                v = mac(v, c[NA + k], ug[k]);
+            }
+            let xs: [f64; 4] = pulp::cast(s.add_f64s(v, c[NA + M]));
+            self.xn[a * NA..a * NA + 4].copy_from_slice(&xs);
+            let mut w = zero;
+            for j in 0..NA {
+                w = mac(w, c[NA + M + 1 + j], xs[j]);
+            }
+            let ys: [f64; 4] = pulp::cast(w);
+            self.y[a * pa..a * pa + 4].copy_from_slice(&ys);
+        }
+    }
 }
 
 /// The largest plant the fused per-sample kernel takes (fixed-size rows up to it; m ≤ 3).
@@ -127,6 +248,9 @@ impl PlantSim {
             y: vec![0.0; plant.p()],
             uniform: None,
             m: plant.m(),
+            p: plant.p(),
+            #[cfg(target_arch = "x86_64")]
+            lanes: None,
             x: x0.to_vec(),
             xn: vec![0.0; n],
         };
@@ -156,6 +280,16 @@ impl PlantSim {
                 // (p_a ≥ 1: chunks of y.)
                 sim.uniform = (np > 0 && size(0).1 > 0 && (1..np).all(|a| size(a) == size(0)))
                     .then(|| size(0));
+                #[cfg(target_arch = "x86_64")]
+                if let Some((na, pa)) = sim.uniform {
+                    sim.lanes = Lanes::new(&sim.fused, np, na, pa, m);
+                    if sim.lanes.is_some() {
+                        // Room for the last plant's 4-lane stores.
+                        sim.x.resize(n + 4, 0.0);
+                        sim.xn.resize(n + 4, 0.0);
+                        sim.y.resize(plant.p() + 4, 0.0);
+                    }
+                }
             }
             sim.del_d = Some(dd);
         }
@@ -173,7 +307,7 @@ impl PlantSim {
 
     /// The true state.
     pub fn x(&self) -> &[f64] {
-        &self.x
+        &self.x[..self.n]
     }
 
     /// `y = C x` (p̄).
@@ -182,14 +316,14 @@ impl PlantSim {
         if self.fused.is_empty() {
             self.output_blocks(y);
         } else {
-            y.copy_from_slice(&self.y);
+            y.copy_from_slice(&self.y[..self.p]);
         }
     }
 
     /// `y = C x` in place when the fused path keeps it (no copy), else None ([`Self::output`]).
     #[inline]
     pub fn output_ref(&self) -> Option<&[f64]> {
-        (!self.fused.is_empty()).then_some(&self.y[..])
+        (!self.fused.is_empty()).then_some(&self.y[..self.p])
     }
 
     fn output_blocks(&self, y: &mut [f64]) {
@@ -232,6 +366,18 @@ impl PlantSim {
     /// operations in the same order as the block-by-block path (`Φ_i x` from 0, then
     /// `+ Γ_ik (u + γ)_k` by k, then `+ (Δ d)_i`; `C_a x_a` from 0), so the same numbers.
     fn advance_fused(&mut self, ug: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(l) = &self.lanes {
+            let job = LanesJob {
+                l,
+                x: &self.x,
+                xn: &mut self.xn,
+                y: &mut self.y,
+                ug,
+            };
+            pulp::Simd::vectorize(l.simd, job);
+            return std::mem::swap(&mut self.x, &mut self.xn);
+        }
         match self.m {
             1 => self.advance_fused_m::<1>(ug),
             2 => self.advance_fused_m::<2>(ug),
@@ -352,6 +498,49 @@ mod tests {
     use super::*;
     use crate::{examples, minmax_lq, Bound, ControllerSpec, MinMaxOptions};
     use nalgebra::DVector;
+
+    /// The AVX2 lanes give the scalar fused kernel's numbers bit for bit (the §6 plants: n_a = 3,
+    /// p_a = 2, m = 1; and the random family's n_a = 4, m = 1).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn lanes_are_the_fused_kernel_bit_for_bit() {
+        let (fam, _) = crate::testing::random_system(3, 5, 4, 2, 1, None, -0.5);
+        for sys in [examples::paper_system(), fam] {
+            let x0v: Vec<f64> = (0..sys.n()).map(|i| 0.3 * i as f64 - 1.0).collect();
+            let des = minmax_lq(
+                &sys,
+                &DVector::from_column_slice(&x0v),
+                1.0,
+                &MinMaxOptions::default(),
+            )
+            .unwrap();
+            let (ctrl, _) = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-3)
+                .from_design(&des)
+                .unwrap();
+            let mut fast = PlantSim::new(&ctrl, &x0v).unwrap();
+            if fast.lanes.is_none() {
+                assert!(
+                    pulp::x86::V3::try_new().is_none(),
+                    "lanes whenever AVX2 is there"
+                );
+                return;
+            }
+            let mut slow = fast.clone();
+            slow.lanes = None;
+            let d = ctrl.config().d.values.clone();
+            let (mut yf, mut ys) = (vec![0.0; sys.p()], vec![0.0; sys.p()]);
+            for k in 0..50 {
+                let ug = [(0.37 * k as f64).sin() * 3.0];
+                fast.advance(&ug, &d);
+                slow.advance(&ug, &d);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(fast.x()), bits(slow.x()), "x, step {k}");
+                fast.output(&mut yf);
+                slow.output(&mut ys);
+                assert_eq!(bits(&yf), bits(&ys), "y, step {k}");
+            }
+        }
+    }
 
     /// The fused layout advances and observes the plants as `Φ x + Γ (u + γ) + Δ d`, `C x`
     /// block by block (the formula of [`discretise`], evaluated here with nalgebra).
