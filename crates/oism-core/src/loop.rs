@@ -96,6 +96,22 @@ impl Controller {
         prebuilt: Vec<crate::finite_time::WindowGains>,
     ) -> Result<Self> {
         let plant = StackedPlant::new(config.plants.clone())?;
+        Self::with_plant(config, plant, prebuilt)
+    }
+
+    /// [`Self::with_window_gains`] on the stacked plant of `config.plants` built already (the
+    /// design's: H⁺, an SVD, is not computed again). A plant of other blocks is refused.
+    pub fn with_plant(
+        config: ControllerConfig,
+        plant: StackedPlant,
+        prebuilt: Vec<crate::finite_time::WindowGains>,
+    ) -> Result<Self> {
+        if plant.blocks() != config.plants.as_slice() {
+            return Err(Error::value(
+                "plant",
+                "the stacked plant is not the one of the configuration's plants",
+            ));
+        }
         let (n, m) = (plant.n(), plant.m());
         if !(config.dt.is_finite() && config.dt > 0.0) {
             return Err(Error::value(

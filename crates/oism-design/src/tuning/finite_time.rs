@@ -43,8 +43,9 @@ pub struct WindowChoice {
 /// The factor on a window's predicted (RMS) error in the bound that β covers after it.
 pub const ESTIMATE_MARGIN: f64 = 10.0;
 
-/// `max_{0 ≤ τ ≤ t} ‖e^{Â τ}‖₂` (on 50 steps, times `e^{‖Â‖ h}` between them).
-fn window_peak(ahat: &DMatrix<f64>, ahat_norm: Option<f64>, t: f64) -> f64 {
+/// `max_{0 ≤ τ ≤ t} ‖e^{Â τ}‖₂` on 50 steps of h = t/50 (to be multiplied by `e^{‖Â‖ h}`, the
+/// bound between them, by [`window_peak`]), or infinity.
+fn window_peak_samples(ahat: &DMatrix<f64>, t: f64) -> f64 {
     let h = t / 50.0;
     let scale = crate::linalg::safe_norm(ahat) * h;
     if !(scale.is_finite() && scale < 700.0) {
@@ -59,7 +60,15 @@ fn window_peak(ahat: &DMatrix<f64>, ahat_norm: Option<f64>, t: f64) -> f64 {
         // From n̄ ≥ 64 on the O(n̄²) bound √(‖E‖₁ ‖E‖_∞) ≥ ‖E‖₂ (as in `envelope`).
         peak = peak.max(if n >= 64 { norm2_upper(&e) } else { norm2(&e) });
     }
-    peak * (ahat_norm.unwrap_or_else(|| norm2(ahat)) * h).exp()
+    peak
+}
+
+/// `max_{0 ≤ τ ≤ t} ‖e^{Â τ}‖₂` from [`window_peak_samples`]' `samples`.
+fn window_peak(ahat: &DMatrix<f64>, ahat_norm: Option<f64>, t: f64, samples: f64) -> f64 {
+    if samples == f64::INFINITY {
+        return samples;
+    }
+    samples * (ahat_norm.unwrap_or_else(|| norm2(ahat)) * (t / 50.0)).exp()
 }
 
 /// The last window is used only if its predicted error is at most this part of r0; an earlier
@@ -249,12 +258,56 @@ pub(super) fn choose_window_with<T: Send>(
             }
         })
     };
+    // Earlier windows: 0.7 K, 0.49 K, …, 1 and y(0) alone (truncated where they cannot resolve a
+    // direction), kept when their predicted error is a small part of the prior's r0.
+    let earlier = |last: &WindowReport| {
+        let mut ks = vec![];
+        let mut k = last.window * 7 / 10;
+        loop {
+            ks.push(k);
+            // y(0) alone (k = 0) only without designed noise: with noise x̂(0) stays the prior
+            // x̃(0), never worse whatever the noise draws.
+            if k == 0 || (k == 1 && spec.noise > 0.0) {
+                break;
+            }
+            k = if k <= 2 { k - 1 } else { k * 7 / 10 };
+        }
+        ks
+    };
+    let ahat = &sys.a_tilde - l_gain * &sys.c;
+    // After the last window, in its task: every earlier window the storage cap allows and the
+    // samples of the peak of e^{Â τ} over the last window. None of it needs b(t), so all of it
+    // runs beside the envelope; which windows are kept is decided below, in order, as one at a
+    // time.
+    type Built = Option<Result<(WindowReport, WindowGains)>>;
+    type Selected = (((WindowReport, WindowGains), String), Vec<Built>, f64);
+    let select_all = |wk: &crate::interrupt::Worker| -> Result<Selected> {
+        let mut select = select;
+        let ((last, last_gains), rule) = select()?;
+        let stored = last.points * n * p;
+        // The windows are independent: built in parallel (each an SVD least squares), every
+        // one the loop below could keep.
+        let built: Vec<Built> = {
+            use rayon::prelude::*;
+            earlier(&last)
+                .par_iter()
+                .map(|&k| {
+                    let (window, _, points) = shape(k);
+                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX)
+                        .then(|| wk.run(|| build_with(k, early_floor)))
+                })
+                .collect()
+        };
+        let samples = window_peak_samples(&ahat, last.t);
+        Ok((((last, last_gains), rule), built, samples))
+    };
     // Both at once, each task polling for an interrupt; the envelope's error first (its order
     // when one ran after the other).
-    let (bounds, selected) =
-        crate::interrupt::parallel(|wk| Ok(rayon::join(|| wk.run(job), || wk.run(select))))?;
+    let (bounds, selected) = crate::interrupt::parallel(|wk| {
+        Ok(rayon::join(|| wk.run(job), || wk.run(|| select_all(wk))))
+    })?;
     let bounds = bounds?;
-    let ((last, last_gains), rule) = selected?;
+    let (((last, last_gains), rule), built, samples) = selected?;
     let (b, ahat_norm) = view(&bounds);
     let b = &b;
     if last.t >= horizon {
@@ -266,67 +319,29 @@ pub(super) fn choose_window_with<T: Send>(
             ),
         ));
     }
-    // Earlier windows: 0.7 K, 0.49 K, …, 1 and y(0) alone (truncated where they cannot resolve a
-    // direction), kept when their predicted error is a small part of the prior's r0.
     let mut all = vec![last.clone()];
     let mut gains = vec![last_gains];
     let mut stored = last.points * n * p;
-    let mut ks = vec![];
-    let mut k = last.window * 7 / 10;
-    loop {
-        ks.push(k);
-        // y(0) alone (k = 0) only without designed noise: with noise x̂(0) stays the prior
-        // x̃(0), never worse whatever the noise draws.
-        if k == 0 || (k == 1 && spec.noise > 0.0) {
-            break;
-        }
-        k = if k <= 2 { k - 1 } else { k * 7 / 10 };
-    }
-    // The windows are independent: built in parallel (each an SVD least squares, most of
-    // this function's time at N = 64), every one the loop below could keep; which are kept is
-    // decided in order, as one at a time.
-    // A window's gains are kept only where its predicted error would keep it (its storage is
-    // decided below, in order).
     let useful = |w: &WindowReport| {
         w.predicted_error <= (0.5 * b.eval(w.t)).min(10.0 * USEFUL_FRACTION * r0)
     };
-    type Built = Option<Result<(WindowReport, Option<WindowGains>)>>;
-    let built: Vec<Built> = {
-        use rayon::prelude::*;
-        crate::interrupt::parallel(|wk| {
-            Ok(ks
-                .par_iter()
-                .map(|&k| {
-                    let (window, _, points) = shape(k);
-                    (window < last.window && stored + points * n * p <= WINDOW_STORAGE_MAX).then(
-                        || {
-                            wk.run(|| {
-                                build_with(k, early_floor).map(|(w, g)| {
-                                    let keep = useful(&w);
-                                    (w, keep.then_some(g))
-                                })
-                            })
-                        },
-                    )
-                })
-                .collect())
-        })?
-    };
-    for (&k, w) in ks.iter().zip(built) {
+    for (&k, w) in earlier(&last).iter().zip(built) {
         // The storage cap is checked before the (SVD) work of a window.
         let (window, _, points) = shape(k);
         if window < all[0].window && stored + points * n * p <= WINDOW_STORAGE_MAX {
-            if let Some(Ok((w, Some(g)))) = w {
-                stored += w.points * n * p;
-                all.insert(0, w);
-                gains.insert(0, g);
+            if let Some(Ok((w, g))) = w {
+                if useful(&w) {
+                    stored += w.points * n * p;
+                    all.insert(0, w);
+                    gains.insert(0, g);
+                }
             }
         }
     }
     // The run-time check of each full-rank window: its error is designed below
     // ESTIMATE_MARGIN·e_i·G (what β covers), so the output residual stays below ‖C‖ times that
     // plus the noise (6σ per output).
-    let peak = window_peak(&(&sys.a_tilde - l_gain * &sys.c), ahat_norm, last.t);
+    let peak = window_peak(&ahat, ahat_norm, last.t, samples);
     for w in &mut all {
         // A truncated window leaves the unresolved part of r(0) (≤ r0) in its error. The
         // floor CHECK_FLOOR·r0 keeps the run-time checks to gross contradictions (model error):
@@ -409,5 +424,24 @@ mod tests {
             assert_eq!((w.spec.window, w.spec.spacing), (r.window, r.spacing));
             assert_eq!(w.spec.floor.to_bits(), r.floor.to_bits());
         }
+    }
+
+    /// The controller the tuning builds on the design's stacked plant is the one built from
+    /// the blocks alone (`Controller::with_window_gains`); another plant is refused.
+    #[test]
+    fn the_controller_on_the_designs_plant_is_the_one_from_the_blocks() {
+        let (sys, _) = crate::testing::random_system(3, 4, 4, 2, 1, None, -0.5);
+        let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
+        let n = sys.n();
+        let schedule = oism_core::Table::new(0.0, 1.0, n + 1, vec![0.0; n + 1]).unwrap();
+        let d = oism_core::Table::new(0.0, 1.0, n, vec![0.0; n]).unwrap();
+        let (ctrl, _) = spec.build(&sys, schedule, d, 2.0).unwrap();
+        let config = ctrl.config().clone();
+        let fresh = oism_core::Controller::with_window_gains(config.clone(), vec![]).unwrap();
+        assert_eq!(format!("{ctrl:?}"), format!("{fresh:?}"));
+        let (other, _) = crate::testing::random_system(4, 4, 4, 2, 1, None, -0.5);
+        assert!(
+            oism_core::Controller::with_plant(config, other.stacked().clone(), vec![]).is_err()
+        );
     }
 }

@@ -10,13 +10,15 @@ use crate::model::MultiPlant;
 use nalgebra::DMatrix;
 use oism_core::{Error, Profile, Result, Table};
 
-/// L (given or from the dual CARE), `Â = Ã − L C` and the real parts of its eigenvalues,
-/// largest first; refuses a non-Hurwitz Â.
-pub(super) fn gain(
+/// L (given or from the dual CARE), `Â = Ã − L C`, the real parts of its eigenvalues,
+/// largest first, and `after(Â)` (computed beside the eigenvalues from n̄ ≥ 64 on); refuses a
+/// non-Hurwitz Â (before any use of `after`'s result).
+pub(super) fn gain<T: Send>(
     sys: &MultiPlant,
     spec: &ControllerSpec,
     overridden: &mut Vec<String>,
-) -> Result<(DMatrix<f64>, DMatrix<f64>, Vec<f64>)> {
+    after: impl Fn(&DMatrix<f64>) -> T + Sync,
+) -> Result<(DMatrix<f64>, DMatrix<f64>, Vec<f64>, T)> {
     let (n, p) = (sys.n(), sys.p());
     let at = &sys.a_tilde;
     let c = &sys.c;
@@ -50,30 +52,42 @@ pub(super) fn gain(
             &pp * c.transpose()
         }
     };
-    let poles_of = |l_gain: &DMatrix<f64>| {
-        let ahat = at - l_gain * c;
-        let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(&ahat)
+    let ahat_of = |l_gain: &DMatrix<f64>| at - l_gain * c;
+    let poles_of = |ahat: &DMatrix<f64>| {
+        let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(ahat)
             .map(|z| z.iter().map(|z| z.re).collect())
             .unwrap_or_else(|| vec![f64::NAN; n]);
         poles.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
-        (ahat, poles)
+        poles
     };
-    let (mut ahat, mut poles) = poles_of(&l_gain);
+    let hurwitz = |poles: &[f64]| !(poles[0].is_nan() || poles[0] >= 0.0);
+    let mut ahat = ahat_of(&l_gain);
+    // The poles (a Schur form of n̄×n̄) beside what needs only Â; checked first, as when the
+    // two ran one after the other (none of the work beside them polls for an interrupt).
+    let (mut poles, mut then) = if n >= 64 {
+        let (p, t) = rayon::join(|| poles_of(&ahat), || after(&ahat));
+        (p, Some(t))
+    } else {
+        (poles_of(&ahat), None)
+    };
     let mut l_gain = l_gain;
-    if unchecked && (poles[0].is_nan() || poles[0] >= 0.0) {
+    if unchecked && !hurwitz(&poles) {
         // Not the stabilising solution: the generic CARE, as where its own check failed.
         let (a, b) = (at.transpose(), c.transpose());
         let pp = care(&a, &b, &DMatrix::identity(n, n), &DMatrix::identity(p, p))?;
         l_gain = &pp * c.transpose();
-        (ahat, poles) = poles_of(&l_gain);
+        ahat = ahat_of(&l_gain);
+        poles = poles_of(&ahat);
+        then = None;
     }
-    if poles[0].is_nan() || poles[0] >= 0.0 {
+    if !hurwitz(&poles) {
         return Err(Error::value(
             "l_gain",
             format!("Ã − L C is not Hurwitz (max Re λ = {:.3e})", poles[0]),
         ));
     }
-    Ok((l_gain, ahat, poles))
+    let then = then.unwrap_or_else(|| after(&ahat));
+    Ok((l_gain, ahat, poles, then))
 }
 
 /// The block-diagonal `K0 = L0'` of the dual CARE's per-plant problems `Ã_ii P + P Ã_ii' −
@@ -177,30 +191,39 @@ pub(super) fn projections(sys: &MultiPlant, ahat: &DMatrix<f64>) -> Projections 
     let at = &sys.a_tilde;
     let c = &sys.c;
     let gca = &sys.g * c * &sys.a;
-    let gca_norm = norm2(&gca);
-    let mut c_atk = vec![];
-    let mut c_atk1_b = vec![];
-    let mut c_atk_ahat = vec![];
+    // The matrices in order (GCA, then CÃ^{k−1}B, CÃ^k, CÃ^kÂ for each k, then CÂ^{l+1}), their
+    // norms (an SVD each) on rayon's pool from n̄ ≥ 64 on.
+    let mut mats = vec![];
     let mut pw = DMatrix::<f64>::identity(n, n);
     for _ in 1..=l {
-        c_atk1_b.push(norm2(&(c * &pw * &sys.b)));
+        mats.push(c * &pw * &sys.b);
         pw = &pw * at;
-        c_atk.push(norm2(&(c * &pw)));
-        c_atk_ahat.push(norm2(&(c * &pw * ahat)));
+        mats.push(c * &pw);
+        mats.push(c * &pw * ahat);
     }
     let mut pa = c.clone();
     for _ in 0..=l {
         pa = &pa * ahat;
     }
-    let c_ahat_l1_norm = norm2(&pa);
+    let all: Vec<&DMatrix<f64>> = std::iter::once(&gca)
+        .chain(&mats)
+        .chain(std::iter::once(&pa))
+        .collect();
+    let norms: Vec<f64> = if n >= 64 {
+        use rayon::prelude::*;
+        all.par_iter().map(|m| norm2(m)).collect()
+    } else {
+        all.iter().map(|m| norm2(m)).collect()
+    };
+    let per_k = |i: usize| (0..l).map(|k| norms[1 + 3 * k + i]).collect();
     Projections {
+        gca_norm: norms[0],
+        c_atk: per_k(1),
+        c_atk1_b: per_k(0),
+        c_atk_ahat: per_k(2),
+        c_ahat_l1_norm: norms[3 * l + 1],
         gca,
-        gca_norm,
-        c_atk,
-        c_atk1_b,
-        c_atk_ahat,
         pa,
-        c_ahat_l1_norm,
     }
 }
 
@@ -452,7 +475,7 @@ mod tests {
         let (n, p) = (sys.n(), sys.p());
         assert!(per_plant_gain(&sys).is_some());
         let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
-        let (l_gain, _, poles) = gain(&sys, &spec, &mut vec![]).unwrap();
+        let (l_gain, _, poles, ()) = gain(&sys, &spec, &mut vec![], |_| ()).unwrap();
         let pp = care(
             &sys.a_tilde.transpose(),
             &sys.c.transpose(),
@@ -471,7 +494,7 @@ mod tests {
         // the Lanczos product and M = I by √(‖E‖₁‖E‖_∞).
         let (sys, _) = crate::testing::random_system(2, 16, 4, 2, 1, None, -0.5);
         let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
-        let (_, ahat, _) = gain(&sys, &spec, &mut vec![]).unwrap();
+        let (_, ahat, _, ()) = gain(&sys, &spec, &mut vec![], |_| ()).unwrap();
         let n = sys.n();
         let mats = vec![sys.c.clone() * &sys.a_tilde, DMatrix::identity(n, n)];
         let (h, ng) = (0.01, 50);

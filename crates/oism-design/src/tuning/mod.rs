@@ -44,6 +44,7 @@ pub use solvers::{care, lyap, LYAP_KRONECKER_MAX};
 pub use spec::{plant_blocks, Bound, BoundKind, ControllerSpec, InjectionKind};
 
 use crate::model::MultiPlant;
+use nalgebra::DMatrix;
 use oism_core::{Profile, Result, Table};
 use solvers::norm2;
 
@@ -97,34 +98,47 @@ pub(super) fn tune_with_windows(
     let (n, l) = (sys.n(), sys.observability_index);
     let injection = spec::validate(spec, horizon)?;
     let mut overridden = vec![];
-    // The Luenberger prior and its bounds.
-    let (l_gain, ahat, poles) = luenberger::gain(sys, spec, &mut overridden)?;
-    let (kappa, eta) = luenberger::kappa_eta(&ahat, spec, &mut overridden)?;
+    // The Luenberger prior and its bounds: κ, η and the projections (which need only Â)
+    // beside Â's eigenvalues.
+    let after = |ahat: &DMatrix<f64>| {
+        let mut given = vec![];
+        let ke = luenberger::kappa_eta(ahat, spec, &mut given);
+        (ke, given, luenberger::projections(sys, ahat))
+    };
+    let (l_gain, ahat, poles, (ke, given, proj)) =
+        luenberger::gain(sys, spec, &mut overridden, after)?;
+    overridden.extend(given);
+    let (kappa, eta) = ke?;
     let r0 = luenberger::r0(sys, spec)?;
-    let proj = luenberger::projections(sys, &ahat);
     let (h, ng) = luenberger::grid_of(spec, horizon, eta);
     let q_max = (0..=ng)
         .map(|i| spec.q.eval(i as f64 * h))
         .fold(0.0, f64::max);
     let bounds_job = || luenberger::bounds(sys, &ahat, &proj, spec, kappa, eta, r0, (h, ng));
-    // The finite-time window (its estimate is used from t_c on); the longest window's least
-    // squares alongside the envelope. Â's norm is the envelope's (the same Ã − L C to the bit).
-    let (bounds, ft, window_gains) = if injection == InjectionKind::FiniteTime {
-        let view = |b: &luenberger::Bounds| (b.b.clone(), b.ahat_norm);
-        let (bounds, (w, g)) = finite_time::choose_window_with(
+    let stack_job = || hierarchy::stack(sys, &ahat, injection);
+    // The finite-time window (its estimate is used from t_c on); the windows' least squares
+    // alongside the envelope (and the stack's conditioning). Â's norm is the envelope's (the
+    // same Ã − L C to the bit).
+    let (bounds, ft, window_gains, stack) = if injection == InjectionKind::FiniteTime {
+        let job = || {
+            let (b, st) = rayon::join(bounds_job, stack_job);
+            b.map(|b| (b, st))
+        };
+        let view = |(b, _): &(luenberger::Bounds, _)| (b.b.clone(), b.ahat_norm);
+        let ((bounds, stack), (w, g)) = finite_time::choose_window_with(
             sys,
             &l_gain,
             spec,
             horizon,
-            bounds_job,
+            job,
             view,
             r0,
             l,
             &mut overridden,
         )?;
-        (bounds, Some(w), g)
+        (bounds, Some(w), g, stack)
     } else {
-        (bounds_job()?, None, vec![])
+        (bounds_job()?, None, vec![], stack_job())
     };
     let grid = Grid {
         h,
@@ -167,7 +181,7 @@ pub(super) fn tune_with_windows(
         hierarchy::super_twisting(spec, &grid, &proj, &bounds, kappa, r0, &mut overridden)?;
     let lipschitz = hierarchy::lipschitz(spec, &grid, &proj, &bounds, kappa, r0, &mut overridden)?;
     let (tau, tau_rule) = hierarchy::tau(spec, &mut overridden);
-    let (h_pinv_norm, h_conditioning) = hierarchy::stack(sys, &ahat, injection);
+    let (h_pinv_norm, h_conditioning) = stack;
     let warnings = report::warnings(h_conditioning, h_pinv_norm, l, ft.as_ref());
     let r_bound0 = match spec.bound {
         BoundKind::Lyapunov => kappa * r0,

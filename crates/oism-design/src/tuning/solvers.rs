@@ -58,6 +58,24 @@ fn lyap_kron(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     Ok(DMatrix::from_column_slice(n, n, sol.as_slice()))
 }
 
+/// `a * b` with the product's columns in two halves on rayon's pool (from 64 rows and columns
+/// on). Each entry is matrixmultiply's dot of a row of `a` and a column of `b` blocked over
+/// the inner dimension, whatever columns it is computed with: the same bits as `a * b`.
+pub(super) fn mul_par(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let (r, c) = (a.nrows(), b.ncols());
+    if r < 64 || c < 64 {
+        return a * b;
+    }
+    let h = c / 2;
+    let mut out = DMatrix::zeros(r, c);
+    let (mut left, mut right) = out.columns_range_pair_mut(0..h, h..c);
+    rayon::join(
+        || left.gemm(1.0, a, &b.columns(0, h), 0.0),
+        || right.gemm(1.0, a, &b.columns(h, c - h), 0.0),
+    );
+    out
+}
+
 fn lyap_smith(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     let n = a.nrows();
     let p = (a.norm() / (n as f64).sqrt()).max(1e-12);
@@ -65,13 +83,19 @@ fn lyap_smith(a: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     let s = (a - &id * p)
         .try_inverse()
         .ok_or_else(|| Error::design("Smith iteration: A − pI is singular"))?;
-    let mut u = &s * (a + &id * p);
-    let mut x = (&s * q * s.transpose()) * (2.0 * p);
+    let (mut u, mut x) = if n >= 64 {
+        // The products of the serial expressions below, two cores at a time (the same bits).
+        let (u, sq) = rayon::join(|| &s * (a + &id * p), || &s * q);
+        (u, mul_par(&sq, &s.transpose()) * (2.0 * p))
+    } else {
+        (&s * (a + &id * p), (&s * q * s.transpose()) * (2.0 * p))
+    };
     for _ in 0..100 {
-        // U X U' and the next U² are independent: on two cores at once from n = 64 on (the
-        // same products, so the same bits; the last U² is wasted).
+        // U X U' and the next U² are independent: from n = 64 on U X beside U², then (U X) U'
+        // in two halves (the same products, so the same bits; the last U² is wasted).
         let (inc, u2) = if n >= 64 {
-            rayon::join(|| &u * &x * u.transpose(), || &u * &u)
+            let (ux, u2) = rayon::join(|| &u * &x, || &u * &u);
+            (mul_par(&ux, &u.transpose()), u2)
         } else {
             (&u * &x * u.transpose(), DMatrix::zeros(0, 0))
         };
@@ -788,6 +812,30 @@ mod tests {
                 assert_eq!(got[k].to_bits(), want[k].to_bits(), "step {step}, M {k}");
                 assert_eq!(batch[k], single[k], "step {step}, M {k} start");
             }
+        }
+    }
+
+    #[test]
+    fn the_split_product_is_the_product_to_the_bit() {
+        // Square, odd and wide shapes, and one below the split's threshold.
+        for (k, (r, m, c)) in [
+            (256, 256, 256),
+            (67, 130, 129),
+            (128, 256, 256),
+            (40, 70, 90),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let a = rand_mat(60 + k as u64, r, m);
+            let b = rand_mat(70 + k as u64, m, c);
+            let (want, got) = (&a * &b, mul_par(&a, &b));
+            assert!(
+                want.iter()
+                    .zip(got.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{r}x{m} by {m}x{c}"
+            );
         }
     }
 

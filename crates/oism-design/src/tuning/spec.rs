@@ -256,8 +256,9 @@ impl ControllerSpec {
                 .divergence_limit
                 .unwrap_or(oism_core::DEFAULT_DIVERGENCE_LIMIT),
         };
-        // The windows' least squares, done once (the tuning's, checked to match).
-        let c = Controller::with_window_gains(config, window_gains)?;
+        // The windows' least squares and the stacked plant (H⁺: an SVD) done once (the
+        // tuning's, checked to match).
+        let c = Controller::with_plant(config, sys.stacked().clone(), window_gains)?;
         Ok((c, gains))
     }
 
