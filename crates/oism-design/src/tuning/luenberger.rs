@@ -7,8 +7,9 @@
 use super::solvers::{care, lyap, norm2, norm2_lanczos_products, norm2_upper};
 use super::spec::{Bound, BoundKind, ControllerSpec};
 use crate::model::MultiPlant;
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use oism_core::{Error, Profile, Result, Table};
+use std::collections::VecDeque;
 
 /// L (given or from the dual CARE), `Â = Ã − L C`, the real parts of its eigenvalues,
 /// largest first, and `after(Â)` (computed beside the eigenvalues from n̄ ≥ 64 on); refuses a
@@ -256,6 +257,29 @@ fn grid(horizon: f64, eta: f64, q: &Bound) -> (f64, usize) {
     (horizon / n as f64, n)
 }
 
+/// How many of its last Ritz vectors the envelope's warm start extrapolates (the polynomial
+/// through them): at N = 64, 2 (linear) took 23.0 k Lanczos steps along the grid, 3 took
+/// 19.1 k, 4 took 15.7 k, 5 took 13.8 k, 6 took 13.7 k, 7 took 14.2 k.
+const RITZ_HISTORY: usize = 5;
+
+/// The next grid point's Ritz vector predicted from the last ones (oldest first): the value at
+/// the next point of the polynomial through them, `Σ_i (−1)^i C(k, i+1) v_{−i}` (k vectors,
+/// v_0 the latest), each v's sign first matched to the latest's (a Ritz vector's sign is
+/// arbitrary). None without history.
+fn extrapolate(hist: &VecDeque<DVector<f64>>) -> Option<DVector<f64>> {
+    let latest = hist.back()?;
+    let k = hist.len();
+    let mut out = DVector::zeros(latest.len());
+    let mut binom = 1.0;
+    for (i, v) in hist.iter().rev().enumerate() {
+        binom = binom * (k - i) as f64 / (i + 1) as f64;
+        let sign = if latest.dot(v) < 0.0 { -1.0 } else { 1.0 };
+        let coef = if i % 2 == 0 { binom } else { -binom };
+        out.axpy(coef * sign, v, 1.0);
+    }
+    Some(out)
+}
+
 /// `r0 · c_h · max_{j ≥ i−1} ‖M e^{Â j h}‖₂` for i = 0..=ng and each M, with
 /// `c_h = e^{‖Â‖ h} ≥ max_{θ ≤ h} ‖e^{Âθ}‖`: for |r(0)| ≤ r0, `|M r(s)| ≤` the value at t_i for
 /// every s ≥ t_i − h, so the table interpolated linearly between grid points bounds
@@ -289,12 +313,9 @@ fn envelope(
         // Large n̄: ‖M E‖₂ by Lanczos warm-started from the previous grid point's vector (an SVD
         // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
         // parallel with the next power E_{j+1} (they do not depend on it).
-        // Per M: the Ritz vectors of the last two grid points (the warm start's extrapolation).
-        type Starts = (
-            Option<nalgebra::DVector<f64>>,
-            Option<nalgebra::DVector<f64>>,
-        );
-        let mut starts: Vec<Starts> = vec![(None, None); mats.len()];
+        // Per M: the Ritz vectors of the last grid points, oldest first (the warm start's
+        // extrapolation; emptied where a run gave none).
+        let mut starts: Vec<VecDeque<DVector<f64>>> = vec![VecDeque::new(); mats.len()];
         for j in 0..=ng {
             if crate::interrupt::poll().is_err() {
                 break; // the caller's next poll reports the interrupt
@@ -303,7 +324,7 @@ fn envelope(
                 || (j < ng).then(|| &e * &step),
                 || {
                     // The wide M's in one lockstep Lanczos batch (one pass over E per step for
-                    // all of them), each from the extrapolation of its last two Ritz vectors.
+                    // all of them), each from the extrapolation of its last Ritz vectors.
                     let mut col = vec![0.0; mats.len()];
                     let mut wide = vec![];
                     let mut s0s = vec![];
@@ -313,23 +334,21 @@ fn envelope(
                         } else if m.nrows() == 1 {
                             col[k] = crate::linalg::safe_norm(&(m * &e));
                         } else {
-                            let (cur, prev) = &starts[k];
-                            s0s.push(match (cur.as_ref(), prev.as_ref()) {
-                                (Some(c), Some(p)) => {
-                                    let sg = if c.dot(p) < 0.0 { -1.0 } else { 1.0 };
-                                    Some(c * 2.0 - p * sg)
-                                }
-                                (c, _) => c.cloned(),
-                            });
+                            s0s.push(extrapolate(&starts[k]));
                             wide.push(k);
                         }
                     }
                     let ms: Vec<&DMatrix<f64>> = wide.iter().map(|&k| &mats[k]).collect();
                     let vals = norm2_lanczos_products(&ms, &e, &mut s0s);
                     for ((&k, v), s0) in wide.iter().zip(vals).zip(s0s) {
-                        let (cur, prev) = &mut starts[k];
-                        *prev = cur.take();
-                        *cur = s0;
+                        let hist = &mut starts[k];
+                        match s0 {
+                            Some(r) => hist.push_back(r),
+                            None => hist.clear(),
+                        }
+                        if hist.len() > RITZ_HISTORY {
+                            hist.pop_front();
+                        }
                         col[k] = v;
                     }
                     col
@@ -486,6 +505,41 @@ mod tests {
         let reference = &pp * sys.c.transpose();
         assert!((&l_gain - &reference).norm() <= 1e-12 * reference.norm());
         assert!(poles[0] < 0.0);
+    }
+
+    #[test]
+    fn the_extrapolation_is_the_polynomial_through_the_ritz_vectors() {
+        // Vectors on a polynomial of degree < k in the grid index are continued exactly (k =
+        // 1, 2: the warm starts of before, to the bit), whatever the signs they come with.
+        let at = |t: f64| {
+            DVector::from_vec(vec![
+                1.0 + 0.1 * t,
+                2.0 - 0.01 * t * t,
+                1e-3 * t * t * t,
+                3.0,
+            ])
+        };
+        for k in 1..=RITZ_HISTORY {
+            let hist: VecDeque<DVector<f64>> = (0..k)
+                .map(|i| at(i as f64) * if i % 2 == 0 { 1.0 } else { -1.0 })
+                .collect();
+            let got = extrapolate(&hist).unwrap();
+            let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
+            let want = at(k as f64) * sign;
+            if k >= 4 {
+                assert!((&got - &want).norm() <= 1e-12 * want.norm(), "k = {k}");
+            }
+            if k <= 2 {
+                let (c, p) = (hist.back().unwrap(), hist.front().unwrap());
+                let old = if k == 1 {
+                    c.clone()
+                } else {
+                    c * 2.0 - p * -1.0
+                };
+                assert_eq!(got, old, "k = {k}");
+            }
+        }
+        assert!(extrapolate(&VecDeque::new()).is_none());
     }
 
     #[test]
