@@ -312,7 +312,8 @@ fn envelope(
     if n >= 64 {
         // Large n̄: ‖M E‖₂ by Lanczos warm-started from the previous grid point's vector (an SVD
         // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
-        // parallel with the next power E_{j+1} (they do not depend on it).
+        // parallel with the next power E_{j+1} (they do not depend on it), itself in two column
+        // halves (the same bits).
         // Per M: the Ritz vectors of the last grid points, oldest first (the warm start's
         // extrapolation; emptied where a run gave none).
         let mut starts: Vec<VecDeque<DVector<f64>>> = vec![VecDeque::new(); mats.len()];
@@ -321,7 +322,7 @@ fn envelope(
                 break; // the caller's next poll reports the interrupt
             }
             let (next, col) = rayon::join(
-                || (j < ng).then(|| &e * &step),
+                || (j < ng).then(|| super::solvers::mul_par(&e, &step)),
                 || {
                     // The wide M's in one lockstep Lanczos batch (one pass over E per step for
                     // all of them), each from the extrapolation of its last Ritz vectors.

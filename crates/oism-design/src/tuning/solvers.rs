@@ -256,7 +256,16 @@ fn check_care(
     stable_check: bool,
 ) -> Result<DMatrix<f64>> {
     let s = b * rinv * b.transpose();
-    let res = (a.transpose() * &x + &x * a - &x * &s * &x + q).norm();
+    let res = if a.nrows() >= 64 {
+        // The same products and sums, two cores at a time (the same bits).
+        let ((atx, xa), xsx) = rayon::join(
+            || rayon::join(|| a.transpose() * &x, || &x * a),
+            || mul_par(&(&x * &s), &x),
+        );
+        (atx + xa - xsx + q).norm()
+    } else {
+        (a.transpose() * &x + &x * a - &x * &s * &x + q).norm()
+    };
     let scale =
         (2.0 * a.norm() * x.norm() + x.norm().powi(2) * s.norm() + q.norm()).max(f64::MIN_POSITIVE);
     if res.is_nan() || res > 1e-8 * scale {
