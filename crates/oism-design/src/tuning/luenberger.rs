@@ -11,6 +11,9 @@ use nalgebra::{DMatrix, DVector};
 use oism_core::{Error, Profile, Result, Table};
 use std::collections::VecDeque;
 
+/// L, Â, the real parts of Â's eigenvalues (largest first) and what was computed beside them.
+pub(super) type Prior<T> = (DMatrix<f64>, DMatrix<f64>, Vec<f64>, T);
+
 /// L (given or from the dual CARE), `Â = Ã − L C`, the real parts of its eigenvalues,
 /// largest first, and `after(Â)` (computed beside the eigenvalues from n̄ ≥ 64 on); refuses a
 /// non-Hurwitz Â (before any use of `after`'s result).
@@ -19,7 +22,7 @@ pub(super) fn gain<T: Send>(
     spec: &ControllerSpec,
     overridden: &mut Vec<String>,
     after: impl Fn(&DMatrix<f64>) -> T + Sync,
-) -> Result<(DMatrix<f64>, DMatrix<f64>, Vec<f64>, T)> {
+) -> Result<Prior<T>> {
     let (n, p) = (sys.n(), sys.p());
     let at = &sys.a_tilde;
     let c = &sys.c;
