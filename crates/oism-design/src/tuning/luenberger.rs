@@ -7,16 +7,22 @@
 use super::solvers::{care, lyap, norm2, norm2_lanczos_products, norm2_upper};
 use super::spec::{Bound, BoundKind, ControllerSpec};
 use crate::model::MultiPlant;
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use oism_core::{Error, Profile, Result, Table};
+use std::collections::VecDeque;
 
-/// L (given or from the dual CARE), `Â = Ã − L C` and the real parts of its eigenvalues,
-/// largest first; refuses a non-Hurwitz Â.
-pub(super) fn gain(
+/// L, Â, the real parts of Â's eigenvalues (largest first) and what was computed beside them.
+pub(super) type Prior<T> = (DMatrix<f64>, DMatrix<f64>, Vec<f64>, T);
+
+/// L (given or from the dual CARE), `Â = Ã − L C`, the real parts of its eigenvalues,
+/// largest first, and `after(Â)` (computed beside the eigenvalues from n̄ ≥ 64 on); refuses a
+/// non-Hurwitz Â (before any use of `after`'s result).
+pub(super) fn gain<T: Send>(
     sys: &MultiPlant,
     spec: &ControllerSpec,
     overridden: &mut Vec<String>,
-) -> Result<(DMatrix<f64>, DMatrix<f64>, Vec<f64>)> {
+    after: impl Fn(&DMatrix<f64>) -> T + Sync,
+) -> Result<Prior<T>> {
     let (n, p) = (sys.n(), sys.p());
     let at = &sys.a_tilde;
     let c = &sys.c;
@@ -50,30 +56,42 @@ pub(super) fn gain(
             &pp * c.transpose()
         }
     };
-    let poles_of = |l_gain: &DMatrix<f64>| {
-        let ahat = at - l_gain * c;
-        let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(&ahat)
+    let ahat_of = |l_gain: &DMatrix<f64>| at - l_gain * c;
+    let poles_of = |ahat: &DMatrix<f64>| {
+        let mut poles: Vec<f64> = crate::linalg::complex_eigenvalues(ahat)
             .map(|z| z.iter().map(|z| z.re).collect())
             .unwrap_or_else(|| vec![f64::NAN; n]);
         poles.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
-        (ahat, poles)
+        poles
     };
-    let (mut ahat, mut poles) = poles_of(&l_gain);
+    let hurwitz = |poles: &[f64]| !(poles[0].is_nan() || poles[0] >= 0.0);
+    let mut ahat = ahat_of(&l_gain);
+    // The poles (a Schur form of n̄×n̄) beside what needs only Â; checked first, as when the
+    // two ran one after the other (none of the work beside them polls for an interrupt).
+    let (mut poles, mut then) = if n >= 64 {
+        let (p, t) = rayon::join(|| poles_of(&ahat), || after(&ahat));
+        (p, Some(t))
+    } else {
+        (poles_of(&ahat), None)
+    };
     let mut l_gain = l_gain;
-    if unchecked && (poles[0].is_nan() || poles[0] >= 0.0) {
+    if unchecked && !hurwitz(&poles) {
         // Not the stabilising solution: the generic CARE, as where its own check failed.
         let (a, b) = (at.transpose(), c.transpose());
         let pp = care(&a, &b, &DMatrix::identity(n, n), &DMatrix::identity(p, p))?;
         l_gain = &pp * c.transpose();
-        (ahat, poles) = poles_of(&l_gain);
+        ahat = ahat_of(&l_gain);
+        poles = poles_of(&ahat);
+        then = None;
     }
-    if poles[0].is_nan() || poles[0] >= 0.0 {
+    if !hurwitz(&poles) {
         return Err(Error::value(
             "l_gain",
             format!("Ã − L C is not Hurwitz (max Re λ = {:.3e})", poles[0]),
         ));
     }
-    Ok((l_gain, ahat, poles))
+    let then = then.unwrap_or_else(|| after(&ahat));
+    Ok((l_gain, ahat, poles, then))
 }
 
 /// The block-diagonal `K0 = L0'` of the dual CARE's per-plant problems `Ã_ii P + P Ã_ii' −
@@ -177,30 +195,39 @@ pub(super) fn projections(sys: &MultiPlant, ahat: &DMatrix<f64>) -> Projections 
     let at = &sys.a_tilde;
     let c = &sys.c;
     let gca = &sys.g * c * &sys.a;
-    let gca_norm = norm2(&gca);
-    let mut c_atk = vec![];
-    let mut c_atk1_b = vec![];
-    let mut c_atk_ahat = vec![];
+    // The matrices in order (GCA, then CÃ^{k−1}B, CÃ^k, CÃ^kÂ for each k, then CÂ^{l+1}), their
+    // norms (an SVD each) on rayon's pool from n̄ ≥ 64 on.
+    let mut mats = vec![];
     let mut pw = DMatrix::<f64>::identity(n, n);
     for _ in 1..=l {
-        c_atk1_b.push(norm2(&(c * &pw * &sys.b)));
+        mats.push(c * &pw * &sys.b);
         pw = &pw * at;
-        c_atk.push(norm2(&(c * &pw)));
-        c_atk_ahat.push(norm2(&(c * &pw * ahat)));
+        mats.push(c * &pw);
+        mats.push(c * &pw * ahat);
     }
     let mut pa = c.clone();
     for _ in 0..=l {
         pa = &pa * ahat;
     }
-    let c_ahat_l1_norm = norm2(&pa);
+    let all: Vec<&DMatrix<f64>> = std::iter::once(&gca)
+        .chain(&mats)
+        .chain(std::iter::once(&pa))
+        .collect();
+    let norms: Vec<f64> = if n >= 64 {
+        use rayon::prelude::*;
+        all.par_iter().map(|m| norm2(m)).collect()
+    } else {
+        all.iter().map(|m| norm2(m)).collect()
+    };
+    let per_k = |i: usize| (0..l).map(|k| norms[1 + 3 * k + i]).collect();
     Projections {
+        gca_norm: norms[0],
+        c_atk: per_k(1),
+        c_atk1_b: per_k(0),
+        c_atk_ahat: per_k(2),
+        c_ahat_l1_norm: norms[3 * l + 1],
         gca,
-        gca_norm,
-        c_atk,
-        c_atk1_b,
-        c_atk_ahat,
         pa,
-        c_ahat_l1_norm,
     }
 }
 
@@ -231,6 +258,29 @@ fn grid(horizon: f64, eta: f64, q: &Bound) -> (f64, usize) {
     }
     let n = ((horizon / h).ceil() as usize).clamp(1, 100_000);
     (horizon / n as f64, n)
+}
+
+/// How many of its last Ritz vectors the envelope's warm start extrapolates (the polynomial
+/// through them): at N = 64, 2 (linear) took 23.0 k Lanczos steps along the grid, 3 took
+/// 19.1 k, 4 took 15.7 k, 5 took 13.8 k, 6 took 13.7 k, 7 took 14.2 k.
+const RITZ_HISTORY: usize = 5;
+
+/// The next grid point's Ritz vector predicted from the last ones (oldest first): the value at
+/// the next point of the polynomial through them, `Σ_i (−1)^i C(k, i+1) v_{−i}` (k vectors,
+/// v_0 the latest), each v's sign first matched to the latest's (a Ritz vector's sign is
+/// arbitrary). None without history.
+fn extrapolate(hist: &VecDeque<DVector<f64>>) -> Option<DVector<f64>> {
+    let latest = hist.back()?;
+    let k = hist.len();
+    let mut out = DVector::zeros(latest.len());
+    let mut binom = 1.0;
+    for (i, v) in hist.iter().rev().enumerate() {
+        binom = binom * (k - i) as f64 / (i + 1) as f64;
+        let sign = if latest.dot(v) < 0.0 { -1.0 } else { 1.0 };
+        let coef = if i % 2 == 0 { binom } else { -binom };
+        out.axpy(coef * sign, v, 1.0);
+    }
+    Some(out)
 }
 
 /// `r0 · c_h · max_{j ≥ i−1} ‖M e^{Â j h}‖₂` for i = 0..=ng and each M, with
@@ -265,22 +315,20 @@ fn envelope(
     if n >= 64 {
         // Large n̄: ‖M E‖₂ by Lanczos warm-started from the previous grid point's vector (an SVD
         // of every M E was most of the tuning time at N = 64), the norms of E_j computed in
-        // parallel with the next power E_{j+1} (they do not depend on it).
-        // Per M: the Ritz vectors of the last two grid points (the warm start's extrapolation).
-        type Starts = (
-            Option<nalgebra::DVector<f64>>,
-            Option<nalgebra::DVector<f64>>,
-        );
-        let mut starts: Vec<Starts> = vec![(None, None); mats.len()];
+        // parallel with the next power E_{j+1} (they do not depend on it), itself in two column
+        // halves (the same bits).
+        // Per M: the Ritz vectors of the last grid points, oldest first (the warm start's
+        // extrapolation; emptied where a run gave none).
+        let mut starts: Vec<VecDeque<DVector<f64>>> = vec![VecDeque::new(); mats.len()];
         for j in 0..=ng {
             if crate::interrupt::poll().is_err() {
                 break; // the caller's next poll reports the interrupt
             }
             let (next, col) = rayon::join(
-                || (j < ng).then(|| &e * &step),
+                || (j < ng).then(|| super::solvers::mul_par(&e, &step)),
                 || {
                     // The wide M's in one lockstep Lanczos batch (one pass over E per step for
-                    // all of them), each from the extrapolation of its last two Ritz vectors.
+                    // all of them), each from the extrapolation of its last Ritz vectors.
                     let mut col = vec![0.0; mats.len()];
                     let mut wide = vec![];
                     let mut s0s = vec![];
@@ -290,23 +338,21 @@ fn envelope(
                         } else if m.nrows() == 1 {
                             col[k] = crate::linalg::safe_norm(&(m * &e));
                         } else {
-                            let (cur, prev) = &starts[k];
-                            s0s.push(match (cur.as_ref(), prev.as_ref()) {
-                                (Some(c), Some(p)) => {
-                                    let sg = if c.dot(p) < 0.0 { -1.0 } else { 1.0 };
-                                    Some(c * 2.0 - p * sg)
-                                }
-                                (c, _) => c.cloned(),
-                            });
+                            s0s.push(extrapolate(&starts[k]));
                             wide.push(k);
                         }
                     }
                     let ms: Vec<&DMatrix<f64>> = wide.iter().map(|&k| &mats[k]).collect();
                     let vals = norm2_lanczos_products(&ms, &e, &mut s0s);
                     for ((&k, v), s0) in wide.iter().zip(vals).zip(s0s) {
-                        let (cur, prev) = &mut starts[k];
-                        *prev = cur.take();
-                        *cur = s0;
+                        let hist = &mut starts[k];
+                        match s0 {
+                            Some(r) => hist.push_back(r),
+                            None => hist.clear(),
+                        }
+                        if hist.len() > RITZ_HISTORY {
+                            hist.pop_front();
+                        }
                         col[k] = v;
                     }
                     col
@@ -452,7 +498,7 @@ mod tests {
         let (n, p) = (sys.n(), sys.p());
         assert!(per_plant_gain(&sys).is_some());
         let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
-        let (l_gain, _, poles) = gain(&sys, &spec, &mut vec![]).unwrap();
+        let (l_gain, _, poles, ()) = gain(&sys, &spec, &mut vec![], |_| ()).unwrap();
         let pp = care(
             &sys.a_tilde.transpose(),
             &sys.c.transpose(),
@@ -466,12 +512,47 @@ mod tests {
     }
 
     #[test]
+    fn the_extrapolation_is_the_polynomial_through_the_ritz_vectors() {
+        // Vectors on a polynomial of degree < k in the grid index are continued exactly (k =
+        // 1, 2: the warm starts of before, to the bit), whatever the signs they come with.
+        let at = |t: f64| {
+            DVector::from_vec(vec![
+                1.0 + 0.1 * t,
+                2.0 - 0.01 * t * t,
+                1e-3 * t * t * t,
+                3.0,
+            ])
+        };
+        for k in 1..=RITZ_HISTORY {
+            let hist: VecDeque<DVector<f64>> = (0..k)
+                .map(|i| at(i as f64) * if i % 2 == 0 { 1.0 } else { -1.0 })
+                .collect();
+            let got = extrapolate(&hist).unwrap();
+            let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
+            let want = at(k as f64) * sign;
+            if k >= 4 {
+                assert!((&got - &want).norm() <= 1e-12 * want.norm(), "k = {k}");
+            }
+            if k <= 2 {
+                let (c, p) = (hist.back().unwrap(), hist.front().unwrap());
+                let old = if k == 1 {
+                    c.clone()
+                } else {
+                    c * 2.0 - p * -1.0
+                };
+                assert_eq!(got, old, "k = {k}");
+            }
+        }
+        assert!(extrapolate(&VecDeque::new()).is_none());
+    }
+
+    #[test]
     fn the_envelope_bounds_the_sampled_norms() {
         // b_M(t_i) ≥ r0 ‖M e^{Â s}‖ at s = t_i (the shift and c_h only add), for a wide M by
         // the Lanczos product and M = I by √(‖E‖₁‖E‖_∞).
         let (sys, _) = crate::testing::random_system(2, 16, 4, 2, 1, None, -0.5);
         let spec = ControllerSpec::new(Bound::Constant(1.0), 2.0, 1e-4);
-        let (_, ahat, _) = gain(&sys, &spec, &mut vec![]).unwrap();
+        let (_, ahat, _, ()) = gain(&sys, &spec, &mut vec![], |_| ()).unwrap();
         let n = sys.n();
         let mats = vec![sys.c.clone() * &sys.a_tilde, DMatrix::identity(n, n)];
         let (h, ng) = (0.01, 50);
