@@ -531,6 +531,7 @@ pub fn simulate_with(
     // The settled window's per-sample figures (skipped by `metrics_only`).
     let settled_figures = !lean;
 
+    use oism_core::num::{dot_small, map2_small, norm_small};
     let mut next_record = 0usize;
     let mut poll_in = 0u32;
     for j in 0..=steps {
@@ -555,7 +556,9 @@ pub fn simulate_with(
             }
         };
         let x = sim.x();
-        let xn_norm = oism_core::num::norm(x);
+        // The `_small` kernels: the same sums in the same order as `norm`/`dot`, unrolled at
+        // the length (no loop set-up for vectors of a few numbers).
+        let xn_norm = norm_small(x);
         if !(xn_norm.is_finite() && xn_norm <= limit) {
             let (pl, v) = plant.worst_block(x);
             tr.diverged = Some(Error::Divergence {
@@ -589,13 +592,11 @@ pub fn simulate_with(
         // Summary over every sample.
         let x_hat = st.x_hat();
         sm.steps = j;
-        sm.max_abs_s = sm.max_abs_s.max(oism_core::num::norm(st.s()));
+        sm.max_abs_s = sm.max_abs_s.max(norm_small(st.s()));
         sm.max_beta_dt = sm.max_beta_dt.max(st.beta() * dt);
         sm.max_state = sm.max_state.max(xn_norm);
-        for ((e, a), b) in err.iter_mut().zip(x).zip(x_hat) {
-            *e = a - b;
-        }
-        let en = oism_core::num::norm(&err);
+        map2_small(&mut err, x, x_hat, |a, b| a - b);
+        let en = norm_small(&err);
         if j == 0 {
             initial_error = en;
         }
@@ -615,7 +616,7 @@ pub fn simulate_with(
                 *mb = mb.max(en / (2.0 * b.eval(t)));
             }
         }
-        let gn = oism_core::num::norm(&g);
+        let gn = norm_small(&g);
         max_gamma = max_gamma.max(gn);
         // |GCA e| ≤ ‖GCA‖_F |e|: the product only when the sample could set a new minimum.
         let slack = st.beta() - gn;
@@ -640,7 +641,7 @@ pub fn simulate_with(
             // Squared, as the gap: one square root per plant at the end.
             for (e, w) in plant_err2.iter_mut().zip(xo.windows(2)) {
                 let ea = &err[w[0]..w[1]];
-                *e = e.max(oism_core::num::dot(ea, ea));
+                *e = e.max(dot_small(ea, ea));
             }
         }
         if let Some(c) = costs.as_mut() {
@@ -666,9 +667,7 @@ pub fn simulate_with(
         if d_varies {
             ctrl.config().d.eval_into(t, &mut d);
         }
-        for i in 0..m {
-            ug[i] = u[i] + g[i];
-        }
+        map2_small(&mut ug, &u, &g, |a, b| a + b);
         sim.advance(&ug, &d);
     }
     rec.finish(&mut tr);
