@@ -520,6 +520,11 @@ pub fn simulate_with(
     // rounded, so √(max a²) = max √(a²) bit for bit (NaN is skipped by both).
     let mut gap2 = 0.0f64;
     let mut plant_err2 = vec![0.0f64; np];
+    // Plants of one size: their blocks by fixed-size chunks.
+    let uniform_na = {
+        let na = xo.get(1).map_or(0, |e| e - xo[0]);
+        (na > 0 && xo.windows(2).all(|w| w[1] - w[0] == na)).then_some(na)
+    };
     let gap_bound = summary::GapBound::new(&ctrl.config().schedule, n, m);
     // Σ |Δu1| (the chattering).
     let mut u1_tv = 0.0;
@@ -639,9 +644,17 @@ pub fn simulate_with(
                 gap2 = gap2.max(g2);
             }
             // Squared, as the gap: one square root per plant at the end.
-            for (e, w) in plant_err2.iter_mut().zip(xo.windows(2)) {
-                let ea = &err[w[0]..w[1]];
-                *e = e.max(dot_small(ea, ea));
+            match uniform_na {
+                Some(1) => summary::max_sq_blocks::<1>(&mut plant_err2, &err),
+                Some(2) => summary::max_sq_blocks::<2>(&mut plant_err2, &err),
+                Some(3) => summary::max_sq_blocks::<3>(&mut plant_err2, &err),
+                Some(4) => summary::max_sq_blocks::<4>(&mut plant_err2, &err),
+                _ => {
+                    for (e, w) in plant_err2.iter_mut().zip(xo.windows(2)) {
+                        let ea = &err[w[0]..w[1]];
+                        *e = e.max(dot_small(ea, ea));
+                    }
+                }
             }
         }
         if let Some(c) = costs.as_mut() {

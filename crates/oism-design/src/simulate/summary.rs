@@ -465,6 +465,16 @@ impl<'a> GapBound<'a> {
     }
 }
 
+/// `out_a = max(out_a, |e_a|²)` per plant block of NA states (the plants of one size): the
+/// same sum as `dot_small(e_a, e_a)`, with no per-plant window or length dispatch.
+#[inline(always)]
+pub(super) fn max_sq_blocks<const NA: usize>(out: &mut [f64], err: &[f64]) {
+    for (o, e) in out.iter_mut().zip(err.chunks_exact(NA)) {
+        let e: &[f64; NA] = e.try_into().expect("block");
+        *o = o.max(oism_core::num::dot_small(e, e));
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
