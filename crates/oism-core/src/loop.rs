@@ -155,36 +155,13 @@ impl HermiteIntervals {
     /// The interval's block and the Hermite weights at t.
     #[inline(always)]
     fn lookup(&self, t: f64) -> (&[[f64; 4]], [f64; 4]) {
-        let view = crate::embedded::TableView {
-            t0: self.t0,
-            h: self.h,
-            rows: self.rows,
-            width: 0,
-            values: &[],
-            slopes: &[],
-        };
-        let (i0, w) = view.locate(t);
+        let (i0, w) = crate::embedded::tables::locate(self.t0, self.h, self.rows, t);
         let len = self.m * (self.n + 1);
         (
             &self.data[i0 * len..(i0 + 1) * len],
             crate::schedule::hermite_weights(w, self.h),
         )
     }
-}
-
-/// n̄ fixed at compile time up to [`HERMITE_LANES_MAX`] (the loops unrolled).
-macro_rules! fixed_n {
-    ($f:ident, $n:expr, $($arg:expr),*) => {
-        fixed_n!(@arms $f, $n, ($($arg),*); 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16,
-            17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31)
-    };
-    (@arms $f:ident, $n:expr, $args:tt; $($k:literal),*) => {
-        match $n {
-            $( $k => fixed_n!(@call $f, $k, $args), )*
-            _ => unreachable!("n̄ ≤ HERMITE_LANES_MAX"),
-        }
-    };
-    (@call $f:ident, $k:literal, ($($arg:expr),*)) => { $f::<$k>($($arg),*) };
 }
 
 /// [`HermiteIntervals::u0`]'s sums, one lane of `[f64; 4]` per row.
@@ -199,7 +176,8 @@ fn hermite_u0(blk: &[[f64; 4]], x: &[f64], c: [f64; 4], out: &mut [f64]) {
             *o = -(c[0] * l[0] + c[1] * l[1] + c[2] * l[2] + c[3] * l[3]);
         }
     }
-    fixed_n!(fixed, x.len(), blk, x, c, out)
+    num::fixed_len!(x.len(), fixed(blk, x, c, out));
+    unreachable!("n̄ ≤ HERMITE_LANES_MAX")
 }
 
 /// [`hermite_u0`] in AVX2 vectors (the same lane-wise operations: plain multiplies and adds).
@@ -255,7 +233,8 @@ mod v3 {
                 *o = -(p.0 + p.1 + p.2 + p.3);
             }
         }
-        fixed_n!(fixed, x.len(), s, blk, x, c, out)
+        crate::num::fixed_len!(x.len(), fixed(s, blk, x, c, out));
+        unreachable!("n̄ ≤ HERMITE_LANES_MAX")
     }
 }
 

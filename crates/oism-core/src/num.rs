@@ -2,6 +2,24 @@
 //! uses `libm` under `no_std`), and the dense kernels shared by the loop.
 use nalgebra::{Complex, ComplexField, DMatrix, DVector, Dyn, Schur, SymmetricEigen, SVD};
 
+/// `return f::<N>(args)` with `N = n` fixed at compile time when `1 ≤ n ≤ 31` (the step's
+/// short vectors: loops unrolled, one jump); falls through otherwise. The one jump table of
+/// the small kernels here and in the loop.
+macro_rules! fixed_len {
+    ($n:expr, $f:ident($($arg:expr),* $(,)?)) => {
+        $crate::num::fixed_len!(@arms $n, $f, ($($arg),*); 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12,
+            13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31)
+    };
+    (@arms $n:expr, $f:ident, $args:tt; $($k:literal),*) => {
+        match $n {
+            $( $k => return $crate::num::fixed_len!(@call $f, $k, $args), )*
+            _ => {}
+        }
+    };
+    (@call $f:ident, $k:literal, ($($arg:expr),*)) => { $f::<$k>($($arg),*) };
+}
+pub(crate) use fixed_len;
+
 /// `e^x`.
 #[inline]
 pub fn exp(x: f64) -> f64 {
@@ -46,18 +64,7 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// four partial sums from 8 terms on, combined in the same order).
 #[inline]
 pub fn dot4(r: [&[f64]; 4], x: &[f64]) -> [f64; 4] {
-    macro_rules! arms {
-        ($($n:literal),*) => {
-            match x.len() {
-                $( $n => return dot4_fixed::<$n>(r, x), )*
-                _ => {}
-            }
-        };
-    }
-    arms!(
-        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
-        26, 27, 28, 29, 30, 31
-    );
+    fixed_len!(x.len(), dot4_fixed(r, x));
     let n = x.len();
     let r = r.map(|v| &v[..n]);
     let mut out = [0.0; 4];
@@ -254,18 +261,7 @@ impl DenseOp {
     #[inline(always)]
     pub fn apply_acc_inline(&self, alpha: f64, x: &[f64], out: &mut [f64]) {
         if self.by_columns {
-            macro_rules! arms {
-                ($($r:literal),*) => {
-                    match out.len() {
-                        $( $r => return cm_fixed::<$r>(alpha, &self.v, x, out), )*
-                        _ => {}
-                    }
-                };
-            }
-            arms!(
-                1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
-                24, 25, 26, 27, 28, 29, 30, 31
-            );
+            fixed_len!(out.len(), cm_fixed(alpha, &self.v, x, out));
         }
         self.apply_acc(alpha, x, out)
     }
@@ -282,25 +278,20 @@ impl DenseOp {
         (m2, x2): (&DenseOp, &[f64]),
         out: &mut [f64],
     ) {
+        #[inline(always)]
+        fn fixed<const R: usize>(
+            base: &[f64],
+            (m1, x1): (&[f64], &[f64]),
+            (m2, x2): (&[f64], &[f64]),
+            out: &mut [f64],
+        ) {
+            let acc: [f64; R] = base.try_into().expect("rows");
+            let acc = cm_fixed_from::<R>(acc, 1.0, m1, x1);
+            let out: &mut [f64; R] = out.try_into().expect("rows");
+            *out = cm_fixed_from::<R>(acc, 1.0, m2, x2);
+        }
         if m1.by_columns && m2.by_columns && base.len() == out.len() {
-            macro_rules! arms {
-                ($($r:literal),*) => {
-                    match out.len() {
-                        $( $r => {
-                            let acc: [f64; $r] = base.try_into().expect("rows");
-                            let acc = cm_fixed_from::<$r>(acc, 1.0, &m1.v, x1);
-                            let out: &mut [f64; $r] = out.try_into().expect("rows");
-                            *out = cm_fixed_from::<$r>(acc, 1.0, &m2.v, x2);
-                            return;
-                        } )*
-                        _ => {}
-                    }
-                };
-            }
-            arms!(
-                1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
-                24, 25, 26, 27, 28, 29, 30, 31
-            );
+            fixed_len!(out.len(), fixed(base, (&m1.v, x1), (&m2.v, x2), out));
         }
         m1.apply_from_inline(base, 1.0, x1, out);
         m2.apply_acc_inline(1.0, x2, out)
@@ -310,24 +301,14 @@ impl DenseOp {
     /// operations in the same order), in one pass for the column form.
     #[inline(always)]
     pub fn apply_from_inline(&self, base: &[f64], alpha: f64, x: &[f64], out: &mut [f64]) {
+        #[inline(always)]
+        fn fixed<const R: usize>(base: &[f64], alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
+            let acc: [f64; R] = base.try_into().expect("rows");
+            let out: &mut [f64; R] = out.try_into().expect("rows");
+            *out = cm_fixed_from::<R>(acc, alpha, m, x);
+        }
         if self.by_columns && base.len() == out.len() {
-            macro_rules! arms {
-                ($($r:literal),*) => {
-                    match out.len() {
-                        $( $r => {
-                            let acc: [f64; $r] = base.try_into().expect("rows");
-                            let out: &mut [f64; $r] = out.try_into().expect("rows");
-                            *out = cm_fixed_from::<$r>(acc, alpha, &self.v, x);
-                            return;
-                        } )*
-                        _ => {}
-                    }
-                };
-            }
-            arms!(
-                1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
-                24, 25, 26, 27, 28, 29, 30, 31
-            );
+            fixed_len!(out.len(), fixed(base, alpha, &self.v, x, out));
         }
         out.copy_from_slice(base);
         self.apply_acc_inline(alpha, x, out)
@@ -424,18 +405,7 @@ pub fn map2_small(out: &mut [f64], a: &[f64], b: &[f64], f: impl Fn(f64, f64) ->
             o[i] = f(a[i], b[i]);
         }
     }
-    macro_rules! arms {
-        ($($n:literal),*) => {
-            match out.len() {
-                $( $n => return fixed::<$n>(out, a, b, f), )*
-                _ => {}
-            }
-        };
-    }
-    arms!(
-        1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
-        26, 27, 28, 29, 30, 31
-    );
+    fixed_len!(out.len(), fixed(out, a, b, f));
     let (a, b) = (&a[..out.len()], &b[..out.len()]);
     for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
         *o = f(*a, *b);

@@ -5,6 +5,7 @@
 //! node (`slopes`, for the gain schedule the right-hand sides of the Riccati and shift equations)
 //! it is interpolated by cubic Hermite, error O(h⁴): on the paper's example 10⁴× smaller off-grid
 //! at the design grid (docs/schedule.md).
+use crate::embedded::tables;
 use crate::error::{Error, Result};
 use alloc::vec::Vec;
 
@@ -145,30 +146,15 @@ impl Table {
         if v.len() == 1 {
             return v[0];
         }
-        // `TableView::locate`'s numbers without the view (the loop evaluates β(t) and b(t)
-        // every sample): the row count without a division for one column, the index
-        // conversions through i64 (exact and equal to usize's: rows < 2⁶³; one instruction).
+        // The view's lookup without building it (the loop evaluates β(t) and b(t) every
+        // sample): the row count without a division for one column.
         let rows = if self.width == 1 {
             v.len()
         } else {
             self.rows()
         };
-        let top = (rows - 1) as i64 as f64;
-        let mut s = (t - self.t0) / self.h;
-        if s < 0.0 {
-            s = 0.0;
-        }
-        if s > top {
-            s = top;
-        }
-        let i = (s as i64 as usize).min(rows - 2);
-        let w = s - i as i64 as f64;
-        let (a, b) = (v[i], v[i + 1]);
-        if self.is_hermite() {
-            let c = hermite_weights(w, self.h);
-            return c[0] * a + c[1] * b + c[2] * self.slopes[i] + c[3] * self.slopes[i + 1];
-        }
-        a + w * (b - a)
+        let (i, w) = tables::locate(self.t0, self.h, rows, t);
+        tables::interp1(v, &self.slopes, self.h, i, w)
     }
 
     /// Interpolates at `t` into `out` (`width` long); clamps outside the grid. Allocation-free.

@@ -183,6 +183,38 @@ pub(crate) fn hermite_weights<T: Real>(w: T, h: T) -> [T; 4] {
     ]
 }
 
+/// Row i and weight w of `t` on the grid `t0 + k·h`, `k < rows` (clamped; needs two rows):
+/// the value is `(1 − w)·row(i) + w·row(i+1)`. Shared by every table lookup (they agree bit
+/// for bit).
+#[inline(always)]
+pub(crate) fn locate<T: Real>(t0: T, h: T, rows: usize, t: T) -> (usize, T) {
+    // Indices below 2⁵³: through i64 and f64 the conversions are exact (one rounding to T, as
+    // `from_usize`'s) and one instruction each.
+    let index = |k: usize| T::from_f64(k as i64 as f64);
+    let top = index(rows - 1);
+    let mut s = (t - t0) / h;
+    if s < T::ZERO {
+        s = T::ZERO;
+    }
+    if s > top {
+        s = top;
+    }
+    // 0 ≤ s ≤ top here (or NaN, 0 either way): the signed conversion is exact and cheaper.
+    let i = (s.to_f64() as i64 as usize).min(rows - 2);
+    (i, s - index(i))
+}
+
+/// A one-column table's value at [`locate`]'s `(i, w)`: cubic Hermite with slopes, else linear.
+#[inline(always)]
+pub(crate) fn interp1<T: Real>(values: &[T], slopes: &[T], h: T, i: usize, w: T) -> T {
+    let (a, b) = (values[i], values[i + 1]);
+    if !slopes.is_empty() {
+        let c = hermite_weights(w, h);
+        return c[0] * a + c[1] * b + c[2] * slopes[i] + c[3] * slopes[i + 1];
+    }
+    a + w * (b - a)
+}
+
 impl<'a, T: Real> TableView<'a, T> {
     /// Row `i`.
     #[inline]
@@ -202,17 +234,7 @@ impl<'a, T: Real> TableView<'a, T> {
     /// Row i and weight w of `t` (clamped); needs two rows.
     #[inline]
     pub fn locate(&self, t: T) -> (usize, T) {
-        let top = T::from_usize(self.rows - 1);
-        let mut s = (t - self.t0) / self.h;
-        if s < T::ZERO {
-            s = T::ZERO;
-        }
-        if s > top {
-            s = top;
-        }
-        // 0 ≤ s ≤ top here (or NaN, 0 either way): the signed conversion is exact and cheaper.
-        let i = (s.to_f64() as i64 as usize).min(self.rows - 2);
-        (i, s - T::from_usize(i))
+        locate(self.t0, self.h, self.rows, t)
     }
     /// The value at `t` into `out` (`width` long).
     #[inline]
@@ -242,12 +264,7 @@ impl<'a, T: Real> TableView<'a, T> {
             return self.values[0];
         }
         let (i, w) = self.locate(t);
-        let (a, b) = (self.values[i], self.values[i + 1]);
-        if self.is_hermite() {
-            let c = hermite_weights(w, self.h);
-            return c[0] * a + c[1] * b + c[2] * self.slopes[i] + c[3] * self.slopes[i + 1];
-        }
-        a + w * (b - a)
+        interp1(self.values, self.slopes, self.h, i, w)
     }
 
     fn validate(&self, name: &'static str, width: usize) -> Result<(), StepError> {
