@@ -80,6 +80,8 @@ pub struct Controller {
     gcd_const: Option<Vec<f64>>,
     /// The Hermite schedule interval by interval, four rows side by side (None: other tables).
     hermite: Option<HermiteIntervals>,
+    /// β(t) and the finite-time observer's b(t) are tables on one grid: one lookup for both.
+    shared_grid: bool,
 }
 
 /// A cubic Hermite gain schedule laid out for `lq_control`: for interval i and input r, the
@@ -358,12 +360,25 @@ impl Controller {
             v
         });
         let hermite = HermiteIntervals::new(&config.schedule, n, m);
+        let shared_grid = match (&config.beta, observer.finite_time().map(|f| f.bound())) {
+            (Profile::Table(a), Some(Profile::Table(b))) => {
+                let same = |x: f64, y: f64| x.to_bits() == y.to_bits();
+                a.width == 1
+                    && b.width == 1
+                    && a.values.len() > 1
+                    && a.values.len() == b.values.len()
+                    && same(a.t0, b.t0)
+                    && same(a.h, b.h)
+            }
+            _ => false,
+        };
         Ok(Controller {
             config,
             plant,
             observer,
             gcd_const,
             hermite,
+            shared_grid,
         })
     }
 
@@ -404,6 +419,12 @@ impl Controller {
     /// length `m(n̄+1)`. Allocation-free.
     pub fn lq_control(&self, t: f64, x: &[f64], row: &mut [f64], out: &mut [f64]) {
         let _ = row; // kept for the signature: the rows are read in place
+        self.u0_into(t, x, out)
+    }
+
+    /// [`Self::lq_control`] forced inline (the step's: one call less).
+    #[inline(always)]
+    fn u0_into(&self, t: f64, x: &[f64], out: &mut [f64]) {
         if let Some(hi) = &self.hermite {
             return hi.u0(t, x, out);
         }
@@ -485,6 +506,27 @@ impl Controller {
         })
     }
 
+    /// `(β(t), b(t))` by one [`Table::eval1`] lookup on their common grid (each the number of
+    /// its own `eval1`); None unless [`Self::shared_grid`].
+    #[inline(always)]
+    fn shared_lookup(&self, t: f64) -> Option<(f64, f64)> {
+        if !self.shared_grid {
+            return None;
+        }
+        let (Profile::Table(beta), Some(Profile::Table(b))) = (
+            &self.config.beta,
+            self.observer.finite_time().map(|f| f.bound()),
+        ) else {
+            return None;
+        };
+        use crate::embedded::tables::{interp1, locate};
+        let (i, w) = locate(beta.t0, beta.h, beta.values.len(), t);
+        Some((
+            interp1(&beta.values, &beta.slopes, beta.h, i, w),
+            interp1(&b.values, &b.slopes, b.h, i, w),
+        ))
+    }
+
     fn load_y(&self, st: &mut State, y: &[f64], u_out: &[f64]) -> Result<()> {
         if y.len() != self.p() {
             return Err(Error::shape(
@@ -509,12 +551,18 @@ impl Controller {
     /// `u_out` (m) to hold over `[k·dt, (k+1)·dt)`, and advances the state. Allocation-free.
     pub fn step(&self, st: &mut State, k: usize, y: &[f64], u_out: &mut [f64]) -> Result<()> {
         // The checks of `load_y` without its copy (y is read in place); its errors on failure.
-        let finite = y.iter().all(|v| v.is_finite());
+        let finite = num::all_finite_small(y);
         if !(finite && y.len() == self.p() && u_out.len() == self.m()) {
             self.load_y(st, y, u_out)?;
         }
-        let (t, dt) = (k as f64 * self.config.dt, self.config.dt);
+        let (t, dt) = (num::index_f64(k) * self.config.dt, self.config.dt);
         let sc = self.config.observer.coordinates == Coordinates::SlidingCompensated;
+        // β(t) and b(t) by one lookup when the observer's t is this sample's (its count is k).
+        let shared = if st.obs.samples() == k {
+            self.shared_lookup(t)
+        } else {
+            None
+        };
         // s = G y + σ (does not depend on x̂).
         oism::sliding_variable(&self.plant, y, &st.sigma, &mut st.gy, &mut st.s);
         // Observer coordinates: y_o = y − C B s in sliding-compensated coordinates.
@@ -526,14 +574,19 @@ impl Controller {
             num::copy_small(st.y_o.as_mut_slice(), y);
         }
         // 1. x̂.
-        self.observer
-            .estimate(&self.plant, &mut st.obs, &st.y_o, &mut st.x_hat);
+        self.observer.estimate_with(
+            &self.plant,
+            &mut st.obs,
+            &st.y_o,
+            &mut st.x_hat,
+            shared.map(|g| g.1),
+        );
         if sc {
             self.plant.add_b(st.s.as_slice(), st.x_hat.as_mut_slice());
         }
         self.check(t, k, "x_hat", &st.x_hat, true)?;
         // 2.–3. u = u0 + u1.
-        self.finish_control(st, t, k)?;
+        self.finish_control(st, t, k, shared.map(|g| g.0))?;
         // 4. Euler updates. F = B (u0 + G C A x̂) + d (+ Ã B s for the observer).
         self.drift(st, t, sc);
         oism::advance_sigma(&mut st.sigma, &st.gc_axd, &st.u0, dt);
@@ -565,7 +618,7 @@ impl Controller {
             ));
         }
         check_finite("x", x)?;
-        let (t, dt) = (k as f64 * self.config.dt, self.config.dt);
+        let (t, dt) = (num::index_f64(k) * self.config.dt, self.config.dt);
         oism::sliding_variable(
             &self.plant,
             st.y.as_slice(),
@@ -574,7 +627,7 @@ impl Controller {
             &mut st.s,
         );
         st.x_hat.as_mut_slice().copy_from_slice(x);
-        self.finish_control(st, t, k)?;
+        self.finish_control(st, t, k, None)?;
         self.drift(st, t, false);
         oism::advance_sigma(&mut st.sigma, &st.gc_axd, &st.u0, dt);
         self.check(t, k, "sigma", &st.sigma, false)?;
@@ -583,17 +636,16 @@ impl Controller {
         Ok(())
     }
 
+    /// Steps 2–3; `beta`: β(t) when the caller has it (the same number).
     #[inline(always)]
-    fn finish_control(&self, st: &mut State, t: f64, k: usize) -> Result<()> {
-        self.lq_control(
-            t,
-            st.x_hat.as_slice(),
-            st.row.as_mut_slice(),
-            st.u0.as_mut_slice(),
-        );
+    fn finish_control(&self, st: &mut State, t: f64, k: usize, beta: Option<f64>) -> Result<()> {
+        self.u0_into(t, st.x_hat.as_slice(), st.u0.as_mut_slice());
         st.beta = match &self.config.beta_fallback {
             Some(b) if st.obs.fallback() => b.eval(t),
-            _ => self.config.beta.eval(t),
+            _ => match beta {
+                Some(b) => b,
+                None => self.config.beta.eval(t),
+            },
         };
         oism::u1_law(
             &self.config.switching,
@@ -666,7 +718,6 @@ pub struct State {
     y: DVector<f64>,
     y_o: DVector<f64>,
     gy: DVector<f64>,
-    row: DVector<f64>,
     d: DVector<f64>,
     f: DVector<f64>,
     gcax: DVector<f64>,
@@ -721,7 +772,6 @@ impl State {
             y: y.clone(),
             y_o: y,
             gy,
-            row: DVector::zeros(m * (n + 1)),
             d: DVector::zeros(n),
             f: DVector::zeros(n),
             gcax: DVector::zeros(m),

@@ -412,6 +412,30 @@ pub fn map2_small(out: &mut [f64], a: &[f64], b: &[f64], f: impl Fn(f64, f64) ->
     }
 }
 
+/// Whether every entry is finite (no NaN, no ±∞), the length fixed below 32: no early exit,
+/// so the short vectors of a sample are tested without a loop. Forced inline.
+#[inline(always)]
+pub fn all_finite_small(v: &[f64]) -> bool {
+    #[inline(always)]
+    fn fixed<const N: usize>(v: &[f64]) -> bool {
+        let v: &[f64; N] = v.try_into().expect("length");
+        let mut ok = true;
+        for x in v {
+            ok &= x.is_finite();
+        }
+        ok
+    }
+    fixed_len!(v.len(), fixed(v));
+    v.iter().all(|x| x.is_finite())
+}
+
+/// A sample index as f64: `k as f64` for k < 2⁶³ (every index a loop reaches) by one signed
+/// conversion instead of the unsigned one's six instructions.
+#[inline(always)]
+pub fn index_f64(k: usize) -> f64 {
+    k as i64 as f64
+}
+
 /// [`norm`] by [`dot_small`] (forced inline; the same number).
 #[inline(always)]
 pub fn norm_small(v: &[f64]) -> f64 {
@@ -934,6 +958,14 @@ fn cm_fixed<const R: usize>(alpha: f64, m: &[f64], x: &[f64], out: &mut [f64]) {
 /// `acc + alpha · M x` for a column-major M of R rows (the sums of [`cm_fixed`]).
 #[inline(always)]
 fn cm_fixed_from<const R: usize>(mut acc: [f64; R], alpha: f64, m: &[f64], x: &[f64]) -> [f64; R] {
+    if let ([x0], Some(col)) = (x, m.first_chunk::<R>()) {
+        // One column (B, J, C B for m = 1): the loop's one pass without its set-up.
+        let a = alpha * x0;
+        for i in 0..R {
+            acc[i] += col[i] * a;
+        }
+        return acc;
+    }
     for (col, xj) in m.as_chunks::<R>().0.iter().zip(x) {
         let a = alpha * xj;
         for i in 0..R {

@@ -73,6 +73,32 @@ fn embedded_f64_is_controller_step() {
     assert!(d <= 1e-12, "n = 33: relative difference {d:.3e}");
 }
 
+/// β(t) and the finite-time observer's b(t) as tables on one grid (`Controller::step` locates
+/// t once for both): the numbers of the embedded loop, whose lookups are separate; linear and
+/// cubic Hermite, with a bound small enough to clip the estimate.
+#[test]
+fn shared_grid_lookup_is_the_separate_ones() {
+    for hermite in [false, true] {
+        let mut c = config(3, 1, f64::INFINITY);
+        let tab = |v: Vec<f64>, slope: f64| {
+            let n = v.len();
+            let t = Table::new(0.0, 0.05, 1, v).unwrap();
+            if hermite {
+                t.with_slopes(vec![slope; n]).unwrap()
+            } else {
+                t
+            }
+        };
+        c.beta = Profile::Table(tab((0..11).map(|i| 5.0 - 0.3 * i as f64).collect(), -6.0));
+        c.beta_fallback = None;
+        let b = tab((0..11).map(|i| 1e-3 * (1.0 + i as f64)).collect(), 0.02);
+        if let Injection::FiniteTime { bound, .. } = &mut c.observer.injection {
+            *bound = Profile::Table(b);
+        }
+        assert_eq!(compare(c, 5_000).0, 0.0, "hermite {hermite}");
+    }
+}
+
 #[test]
 fn other_estimators_are_refused_by_name() {
     let mut c = config(3, 1, f64::INFINITY);

@@ -121,3 +121,59 @@ fn inline_column_form_and_dot4_are_the_shared_kernels() {
         }
     }
 }
+
+/// One column (m = 1) takes its own path in the fixed-row kernels (below 32 rows): the numbers
+/// of the general column loop `num::cm_mat_vec_acc`, alone, on a copy and two in turn.
+#[test]
+fn one_column_is_the_column_loop() {
+    let mut f = rng(5);
+    for rows in 1..32 {
+        for cols in [1, 2] {
+            let (m1, m2) = (mat(rows, cols, &mut f), mat(rows, cols, &mut f));
+            let (op1, op2) = (DenseOp::new(&m1), DenseOp::new(&m2));
+            let x1: Vec<f64> = (0..cols).map(|_| f()).collect();
+            let x2: Vec<f64> = (0..cols).map(|_| f()).collect();
+            let base: Vec<f64> = (0..rows).map(|_| f()).collect();
+            let mut want = base.clone();
+            num::cm_mat_vec_acc(-0.5, m1.as_slice(), &x1, &mut want);
+            let mut got = base.clone();
+            op1.apply_acc_inline(-0.5, &x1, &mut got);
+            assert_eq!(got, want, "{rows}x{cols}");
+            let mut got = vec![0.0; rows];
+            op1.apply_from_inline(&base, -0.5, &x1, &mut got);
+            assert_eq!(got, want, "{rows}x{cols}");
+            let mut want = base.clone();
+            num::cm_mat_vec_acc(1.0, m1.as_slice(), &x1, &mut want);
+            num::cm_mat_vec_acc(1.0, m2.as_slice(), &x2, &mut want);
+            DenseOp::apply2_from_inline(&base, (&op1, &x1), (&op2, &x2), &mut got);
+            assert_eq!(got, want, "{rows}x{cols}");
+        }
+    }
+}
+
+/// `num::all_finite_small` is `iter().all(is_finite)` at every length and position of a NaN
+/// or an infinity; `num::index_f64` is `k as f64`.
+#[test]
+fn finiteness_and_index_conversion() {
+    let mut f = rng(7);
+    for n in 0..40 {
+        for bad in [
+            None,
+            Some(f64::NAN),
+            Some(f64::INFINITY),
+            Some(f64::NEG_INFINITY),
+        ] {
+            for at in 0..n.max(1) {
+                let mut v: Vec<f64> = (0..n).map(|_| f()).collect();
+                if let (Some(b), true) = (bad, n > 0) {
+                    v[at] = b;
+                }
+                let want = v.iter().all(|x| x.is_finite());
+                assert_eq!(num::all_finite_small(&v), want, "n {n} at {at} {bad:?}");
+            }
+        }
+    }
+    for k in [0, 1, 12_345, (1 << 53) + 1, i64::MAX as usize] {
+        assert_eq!(num::index_f64(k).to_bits(), (k as f64).to_bits(), "{k}");
+    }
+}

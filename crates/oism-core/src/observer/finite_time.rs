@@ -868,7 +868,7 @@ impl FiniteTime {
 
     /// Before the estimate of a sample: x̃ takes the motion of s within the last sample,
     /// `x̃ += J (s_k − s_{k−1})` (`s(0) = 0`, so nothing at k = 0).
-    #[inline]
+    #[inline(always)]
     pub(crate) fn sliding_input(&self, fs: &mut FiniteTimeState, s: &[f64], x_tilde: &mut [f64]) {
         num::map2_small(&mut fs.ds, s, &fs.s_prev, |a, b| a - b);
         num::copy_small(&mut fs.s_prev, s);
@@ -877,14 +877,16 @@ impl FiniteTime {
 
     /// The estimate at sample k from `e_y = y_o − C x̃`: the windows' sums, a completed
     /// window's estimate checked against the running one, the output residual checked at the
-    /// last window's points, and `x̂ = x̃ + clip(r̂, b(t))` (or x̃ without an estimate).
-    #[inline]
+    /// last window's points, and `x̂ = x̃ + clip(r̂, b(t))` (or x̃ without an estimate);
+    /// `bound`: b(t) when the caller has it (the same number).
+    #[inline(always)]
     pub(crate) fn estimate(
         &self,
         plant: &StackedPlant,
         fs: &mut FiniteTimeState,
         k: usize,
         t: f64,
+        bound: Option<f64>,
         ey: &[f64],
         x_tilde: &[f64],
         x_hat: &mut [f64],
@@ -944,11 +946,12 @@ impl FiniteTime {
         }
         // x̂ = x̃ + clip(r̂, b(t)): never farther from x than the prior's bound allows.
         let nr = num::norm_small(&fs.rhat);
-        let b = self.bound.eval(t);
+        let b = match bound {
+            Some(b) => b,
+            None => self.bound.eval(t),
+        };
         let c = if nr > b { b / nr } else { 1.0 };
-        for ((x, xt), r) in x_hat.iter_mut().zip(x_tilde).zip(&fs.rhat) {
-            *x = xt + c * r;
-        }
+        num::map2_small(x_hat, x_tilde, &fs.rhat, |xt, r| xt + c * r);
     }
 
     /// The exact update of x̃ (input `f_o + L e_y` held over the sample) and, while an

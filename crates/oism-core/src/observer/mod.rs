@@ -567,25 +567,38 @@ impl Observer {
         y_o: &DVector<f64>,
         x_hat_o: &mut DVector<f64>,
     ) {
+        self.estimate_with(plant, st, y_o, x_hat_o, None)
+    }
+
+    /// [`Self::estimate`] with the finite-time observer's b(t) at this sample given (the
+    /// loop's, from the lookup it shares with β(t); None: evaluated here). Inline in the step.
+    #[inline(always)]
+    pub(crate) fn estimate_with(
+        &self,
+        plant: &StackedPlant,
+        st: &mut ObserverState,
+        y_o: &DVector<f64>,
+        x_hat_o: &mut DVector<f64>,
+        bound: Option<f64>,
+    ) {
         let p = plant.p();
+        // The finite-time estimator first (one test of the kind): e_y, then x̂ = x̃ + clip(r̂)
+        // written there (one pass).
+        if let (Estimator::FiniteTime(ft), EstimatorState::FiniteTime(fs)) =
+            (&self.estimator, &mut st.estimator)
+        {
+            let (xt, ey) = (st.x_tilde.as_slice(), st.ey.as_mut_slice());
+            ft.output_error(plant, xt, y_o.as_slice(), ey);
+            let t = crate::num::index_f64(st.k) * self.dt;
+            let x_hat = x_hat_o.as_mut_slice();
+            return ft.estimate(plant, fs, st.k, t, bound, st.ey.as_slice(), xt, x_hat);
+        }
         let (xt, ey) = (st.x_tilde.as_slice(), st.ey.as_mut_slice());
-        match &self.estimator {
-            Estimator::FiniteTime(ft) => ft.output_error(plant, xt, y_o.as_slice(), ey),
-            _ => {
-                plant.c_into(xt, ey);
-                for (e, y) in ey.iter_mut().zip(y_o.as_slice()) {
-                    *e = y - *e;
-                }
-            }
+        plant.c_into(xt, ey);
+        for (e, y) in ey.iter_mut().zip(y_o.as_slice()) {
+            *e = y - *e;
         }
         let levels: &[DVector<f64>] = match (&self.estimator, &mut st.estimator) {
-            (Estimator::FiniteTime(ft), EstimatorState::FiniteTime(fs)) => {
-                // x̂ = x̃ + clip(r̂) written there (one pass).
-                let t = st.k as f64 * self.dt;
-                let (ey, xt) = (st.ey.as_slice(), st.x_tilde.as_slice());
-                ft.estimate(plant, fs, st.k, t, ey, xt, x_hat_o.as_mut_slice());
-                return;
-            }
             (Estimator::UnitVector { .. }, EstimatorState::UnitVector(h)) => &h.est,
             (Estimator::SuperTwisting { .. }, EstimatorState::SuperTwisting(s)) => &s.levels.est,
             (Estimator::Differentiator(_), EstimatorState::Differentiator(d)) => &d.dz[1..],
@@ -615,6 +628,7 @@ impl Observer {
     ///
     /// # Panics
     /// If `st` was made by an observer of another estimator kind.
+    #[inline(always)]
     pub fn advance(
         &self,
         plant: &StackedPlant,
@@ -624,7 +638,7 @@ impl Observer {
         y_o: &DVector<f64>,
         f_o: &DVector<f64>,
     ) {
-        let l = plant.observability_index();
+        // The finite-time update inline (the loop's every sample); the others out of line.
         if let (Estimator::FiniteTime(ft), EstimatorState::FiniteTime(fs)) =
             (&self.estimator, &mut st.estimator)
         {
@@ -640,6 +654,20 @@ impl Observer {
             st.k += 1;
             return;
         }
+        self.advance_levels(plant, st, t, dt, y_o, f_o)
+    }
+
+    /// [`Self::advance`] for the hierarchy and the differentiator.
+    fn advance_levels(
+        &self,
+        plant: &StackedPlant,
+        st: &mut ObserverState,
+        t: f64,
+        dt: f64,
+        y_o: &DVector<f64>,
+        f_o: &DVector<f64>,
+    ) {
+        let l = plant.observability_index();
         powers_x(plant, &st.x_tilde, &mut st.pow_x, &mut st.tmp_m);
         match (&self.estimator, &mut st.estimator) {
             (Estimator::UnitVector { gains }, EstimatorState::UnitVector(h)) => h.advance(
