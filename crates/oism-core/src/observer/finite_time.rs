@@ -731,7 +731,7 @@ impl FiniteTime {
     /// estimate r at the end of every later window): the estimate never ages by more than one
     /// window. `clock` follows the last window's period with counters (no division per
     /// sample); it must start at [`PeriodClock::default`] at k = 0 and see every sample.
-    #[inline]
+    #[inline(always)]
     fn accumulate(
         &self,
         k: usize,
@@ -1045,7 +1045,7 @@ impl FiniteTime {
     }
 
     /// `out = y − C x` (p̄): [`Self::c_into`]'s numbers subtracted from y.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn output_error(&self, plant: &StackedPlant, x: &[f64], y: &[f64], out: &mut [f64]) {
         if let Some(s) = self.dense.as_ref().and_then(|d| d.small.as_ref()) {
             if s.c_residual(x, y, out) {

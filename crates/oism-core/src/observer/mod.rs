@@ -546,7 +546,7 @@ impl Observer {
 
     /// Before [`Self::estimate`] in sliding-compensated coordinates: the finite-time observer's
     /// x̃ takes the motion of s within the last sample (`s(0) = 0`, so nothing at k = 0).
-    #[inline]
+    #[inline(always)]
     pub fn sliding_input(&self, st: &mut ObserverState, s: &[f64]) {
         if let (Estimator::FiniteTime(ft), EstimatorState::FiniteTime(fs)) =
             (&self.estimator, &mut st.estimator)
