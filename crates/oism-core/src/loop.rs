@@ -669,6 +669,30 @@ impl Controller {
             self.plant.base_plus_b(d, g, f);
         }
     }
+
+    /// [`Controller::lq_control`] row by row of a row-major buffer (a recording: u0 at the
+    /// true state after the rows are written): in each `stride`-number row of `rows`,
+    /// `row[out_at..out_at + m] = −(K(t) x + k(t))` with t at `t_at` and x (n̄) at `x_at`,
+    /// both before `out_at`. Bit for bit `lq_control` per row, the AVX2 dispatch once for all
+    /// rows. Allocation-free.
+    pub fn lq_control_rows(
+        &self,
+        rows: &mut [f64],
+        stride: usize,
+        t_at: usize,
+        x_at: usize,
+        out_at: usize,
+    ) {
+        let (n, m) = (self.n(), self.m());
+        assert!(t_at < out_at && x_at + n <= out_at && out_at + m <= stride);
+        if let Some(hi) = &self.hermite {
+            return hi.u0_rows(rows, stride, [t_at, x_at, out_at]);
+        }
+        for r in rows.chunks_exact_mut(stride) {
+            let (a, b) = r.split_at_mut(out_at);
+            self.lq_control(a[t_at], &a[x_at..x_at + n], &mut [], &mut b[..m]);
+        }
+    }
 }
 
 /// The loop's state: σ, the observer, the outputs of the last step and all work space.
@@ -856,5 +880,49 @@ mod tests {
             HermiteIntervals::new(&one, 3, 1).is_none(),
             "linear: no layout"
         );
+    }
+}
+
+impl HermiteIntervals {
+    /// [`HermiteIntervals::u0`] row by row ([`Controller::lq_control_rows`]; `at`: where t,
+    /// x and the output are in a row): the same lookup and sums per row, the AVX2 dispatch
+    /// once.
+    fn u0_rows(&self, rows: &mut [f64], stride: usize, at: [usize; 3]) {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(s) = self.simd {
+            struct Rows<'a> {
+                s: pulp::x86::V3,
+                hi: &'a HermiteIntervals,
+                rows: &'a mut [f64],
+                stride: usize,
+                at: [usize; 3],
+            }
+            impl pulp::WithSimd for Rows<'_> {
+                type Output = ();
+                #[inline(always)]
+                fn with_simd<S: pulp::Simd>(self, _: S) {
+                    let ([t_at, x_at, out_at], n, m) = (self.at, self.hi.n, self.hi.m);
+                    for r in self.rows.chunks_exact_mut(self.stride) {
+                        let (a, b) = r.split_at_mut(out_at);
+                        let (blk, c) = self.hi.lookup(a[t_at]);
+                        v3::u0(self.s, blk, &a[x_at..x_at + n], c, &mut b[..m]);
+                    }
+                }
+            }
+            let r = Rows {
+                s,
+                hi: self,
+                rows,
+                stride,
+                at,
+            };
+            return pulp::Simd::vectorize(s, r);
+        }
+        let [t_at, x_at, out_at] = at;
+        for r in rows.chunks_exact_mut(stride) {
+            let (a, b) = r.split_at_mut(out_at);
+            let (blk, c) = self.lookup(a[t_at]);
+            hermite_u0(blk, &a[x_at..x_at + self.n], c, &mut b[..self.m]);
+        }
     }
 }

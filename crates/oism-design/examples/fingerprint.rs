@@ -30,7 +30,7 @@ impl Fnv {
             self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
         }
     }
-    fn floats(&mut self, v: &[f64]) {
+    fn floats<'a>(&mut self, v: impl IntoIterator<Item = &'a f64>) {
         for x in v {
             self.bytes(&x.to_bits().to_le_bytes());
         }

@@ -1,5 +1,5 @@
-//! The recording of `simulate_with`: one buffer for every series (field blocks, in order t, x,
-//! x̂, y, u, u0, u1, s, u0(x), γ), rows counted up front, packed when a run stops early; and the
+//! The recording of `simulate_with`: one row-major buffer for every series (a row holds t, x,
+//! x̂, y, u, u0, u1, s, u0(x), γ), rows counted up front, shrunk when a run stops early; and the
 //! cost sum `simulate_embedded` shares with it (its weights checked the same way).
 use oism_core::Error;
 use oism_design::simulate::{simulate_embedded, simulate_with, Gamma, SimOptions, Trajectory};
@@ -17,27 +17,44 @@ fn paper(dt: f64) -> (oism_core::Controller, oism_design::MinMaxDesign) {
     (ctrl, des)
 }
 
-/// The blocks lie one after the other in one buffer, each `rows × width`.
+/// Every series is a view on one row-major buffer: the blocks side by side in each row (t, x,
+/// x̂, y, u, u0, u1, s, u0(x), γ), row i of a block at `i * stride + start`; `row`, indexing,
+/// iteration and `to_matrix` read the same numbers in row order.
 fn check_layout(tr: &mut Trajectory) {
     let rows = tr.t.len();
-    let mut at = 0;
-    assert_eq!(tr.t.start(), 0);
-    at += rows;
-    let mut copies = vec![tr.t.to_vec()];
+    let stride = tr.t.stride();
+    assert_eq!((tr.t.start(), tr.t.rows()), (0, rows));
+    assert_eq!(tr.t.first(), (rows > 0).then_some(&0.0));
+    let mut at = 1;
+    let mut blocks = vec![(0, 1, tr.t.to_vec())];
     for s in tr.series() {
-        assert_eq!(s.data.start(), at);
-        assert_eq!(s.rows(), rows);
-        at += rows * s.width;
-        copies.push(s.data.to_vec());
+        assert_eq!((s.data.start(), s.data.stride(), s.rows()), (at, stride, rows));
+        let by_rows: Vec<f64> = (0..rows).flat_map(|i| s.row(i).to_vec()).collect();
+        let by_iter: Vec<f64> = s.data.iter().copied().collect();
+        let by_index: Vec<f64> = (0..s.data.len()).map(|k| s.data[k]).collect();
+        assert_eq!(s.data.iter().len(), rows * s.width);
+        assert_eq!(by_iter, by_rows);
+        assert_eq!(by_index, by_rows);
+        assert_eq!(s.to_matrix(), nalgebra::DMatrix::from_row_slice(rows, s.width, &by_rows));
+        assert_eq!(s.data.last(), by_rows.last());
+        blocks.push((at, s.width, by_rows));
+        at += s.width;
     }
+    assert_eq!(stride, at);
     let buf = tr.into_buffer();
-    assert_eq!(buf.len(), at);
-    assert_eq!(buf, copies.concat());
-    assert!(tr.t.is_empty() && tr.x.data.is_empty());
+    assert_eq!(buf.len(), rows * stride);
+    for (start, w, v) in blocks {
+        let got: Vec<f64> = buf
+            .chunks(stride)
+            .flat_map(|r| r[start..start + w].to_vec())
+            .collect();
+        assert_eq!(got, v);
+    }
+    assert!(tr.t.is_empty() && tr.x.data.is_empty() && tr.x.data.iter().next().is_none());
 }
 
 #[test]
-fn every_series_is_a_block_of_one_buffer() {
+fn every_series_is_a_view_on_one_buffer() {
     let (ctrl, _) = paper(1e-3);
     for every in [1, 3, 7, 1000, 1 << 30] {
         let mut tr = simulate_with(

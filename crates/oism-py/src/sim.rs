@@ -135,11 +135,12 @@ fn summary_dict<'py>(py: Python<'py>, s: &Summary, diverged: bool) -> PyResult<B
 }
 
 impl PyTrajectory {
-    /// Hands a Rust trajectory's recording to numpy without a copy: its one buffer becomes
-    /// one 1-D array, and `t` and the series are views on it (its `diverged` is taken out
-    /// first by the caller, if it is to be raised).
+    /// Hands a Rust trajectory's recording to numpy without a copy: its one row-major
+    /// buffer becomes one (rows, stride) array, and `t` and the series are column views on
+    /// it (its `diverged` is taken out first by the caller, if it is to be raised).
     pub fn from_rust(py: Python<'_>, mut tr: Trajectory, dt: f64) -> PyResult<Self> {
-        let rows = tr.t.len();
+        let rows = tr.t.rows();
+        let stride = tr.t.stride();
         let divergence = tr.diverged.as_ref().map(|e| e.to_string());
         let summary = summary_dict(py, &tr.summary, divergence.is_some())?.unbind();
         let costs = tr
@@ -153,14 +154,16 @@ impl PyTrajectory {
             .iter()
             .map(|s| (s.data.start(), s.width))
             .collect();
-        let base = PyArray1::from_vec(py, tr.into_buffer());
-        let view = |start: usize, len: usize| {
-            base.get_item(PySlice::new(py, start as isize, (start + len) as isize, 1))
-        };
-        let t = view(t_start, rows)?.cast_into::<PyArray1<f64>>()?.unbind();
+        let base = PyArray1::from_vec(py, tr.into_buffer()).call_method1("reshape", ((rows, stride),))?;
+        let all = PySlice::full(py);
+        let t = base
+            .get_item((all.clone(), t_start))?
+            .cast_into::<PyArray1<f64>>()?
+            .unbind();
         let mut series = vec![];
         for (start, w) in layout {
-            let a = view(start, rows * w)?.call_method1("reshape", ((rows, w),))?;
+            let cols = PySlice::new(py, start as isize, (start + w) as isize, 1);
+            let a = base.get_item((all.clone(), cols))?;
             series.push(a.cast_into::<PyArray2<f64>>()?.unbind());
         }
         Ok(PyTrajectory {

@@ -16,7 +16,6 @@
 use nalgebra::DMatrix;
 use oism_core::{Controller, Error, Result, State};
 use serde::{Deserialize, Serialize};
-use std::ops::Deref;
 use std::sync::Arc;
 
 mod embedded;
@@ -121,35 +120,118 @@ impl Default for SimOptions {
     }
 }
 
-/// A run of numbers in a trajectory's recording: every series of a [`Trajectory`] is a block
-/// of one buffer (one allocation for the whole recording, which the allocator then keeps for
-/// the next run instead of faulting in fresh pages; bindings hand the buffer to one owner and
-/// view the series on it). Reads as a `[f64]`.
+/// One series of a trajectory's recording, as a view: `width` numbers of every row of the
+/// recording's one row-major buffer (a row holds t, x, x̂, y, u, u0, u1, s, u0(x), γ side by
+/// side, `stride` numbers; the loop appends each row to one stream, into memory the allocator
+/// keeps for the next run, never zeroed first). Reads in row order, as the numbers of a
+/// `rows × width` row-major matrix: `len`, `iter`, indexing, [`Block::row`] (a slice).
 #[derive(Clone, Default)]
 pub struct Block {
     buf: Arc<Vec<f64>>,
     start: usize,
-    len: usize,
+    width: usize,
+    stride: usize,
+    rows: usize,
 }
 
 impl Block {
-    /// Where the block starts in the recording's buffer ([`Trajectory::into_buffer`]).
+    /// Where the block starts in each row of the recording's buffer
+    /// ([`Trajectory::into_buffer`]): row i is at `i * stride + start`.
     pub fn start(&self) -> usize {
         self.start
     }
-}
-
-impl Deref for Block {
-    type Target = [f64];
+    /// Numbers per row of the recording's buffer.
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+    /// Rows (recorded samples).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+    /// Numbers (rows × width).
+    pub fn len(&self) -> usize {
+        self.rows * self.width
+    }
+    /// No numbers.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Row i (`width` numbers).
     #[inline]
-    fn deref(&self) -> &[f64] {
-        &self.buf[self.start..self.start + self.len]
+    pub fn row(&self, i: usize) -> &[f64] {
+        assert!(i < self.rows, "row {i} of {}", self.rows);
+        let a = i * self.stride + self.start;
+        &self.buf[a..a + self.width]
+    }
+    /// The numbers in row order.
+    pub fn iter(&self) -> BlockIter<'_> {
+        BlockIter {
+            block: self,
+            next_row: 0,
+            cur: [].iter(),
+        }
+    }
+    /// The first number.
+    pub fn first(&self) -> Option<&f64> {
+        (!self.is_empty()).then(|| &self[0])
+    }
+    /// The last number.
+    pub fn last(&self) -> Option<&f64> {
+        (!self.is_empty()).then(|| &self[self.len() - 1])
+    }
+    /// The numbers in row order, copied.
+    pub fn to_vec(&self) -> Vec<f64> {
+        let mut v = Vec::with_capacity(self.len());
+        for i in 0..self.rows {
+            v.extend_from_slice(self.row(i));
+        }
+        v
     }
 }
 
+impl std::ops::Index<usize> for Block {
+    type Output = f64;
+    #[inline]
+    fn index(&self, k: usize) -> &f64 {
+        assert!(k < self.len(), "index {k} of {}", self.len());
+        &self.row(k / self.width)[k % self.width]
+    }
+}
+
+/// [`Block::iter`]: row by row.
+#[derive(Clone, Debug)]
+pub struct BlockIter<'a> {
+    block: &'a Block,
+    next_row: usize,
+    cur: std::slice::Iter<'a, f64>,
+}
+
+impl<'a> Iterator for BlockIter<'a> {
+    type Item = &'a f64;
+    #[inline]
+    fn next(&mut self) -> Option<&'a f64> {
+        loop {
+            if let Some(v) = self.cur.next() {
+                return Some(v);
+            }
+            if self.next_row >= self.block.rows {
+                return None;
+            }
+            self.cur = self.block.row(self.next_row).iter();
+            self.next_row += 1;
+        }
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        let n = self.cur.len() + (self.block.rows - self.next_row) * self.block.width;
+        (n, Some(n))
+    }
+}
+
+impl ExactSizeIterator for BlockIter<'_> {}
+
 impl<'a> IntoIterator for &'a Block {
     type Item = &'a f64;
-    type IntoIter = std::slice::Iter<'a, f64>;
+    type IntoIter = BlockIter<'a>;
     fn into_iter(self) -> Self::IntoIter {
         self.iter()
     }
@@ -157,7 +239,7 @@ impl<'a> IntoIterator for &'a Block {
 
 impl PartialEq for Block {
     fn eq(&self, other: &Self) -> bool {
-        **self == **other
+        self.len() == other.len() && self.iter().eq(other.iter())
     }
 }
 
@@ -173,31 +255,32 @@ impl Serialize for Block {
     }
 }
 
-/// Rows of `width` numbers (row-major), one row per recorded sample.
+/// Rows of `width` numbers, one row per recorded sample (read in row order).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Series {
     /// Numbers per row.
     pub width: usize,
-    /// Row-major data.
+    /// The numbers, row by row (a view on the recording: [`Block`]).
     pub data: Block,
 }
 
 impl Series {
     /// Rows.
     pub fn rows(&self) -> usize {
-        self.data.len().checked_div(self.width).unwrap_or(0)
+        self.data.rows()
     }
     /// Row i.
     pub fn row(&self, i: usize) -> &[f64] {
-        &self.data[i * self.width..(i + 1) * self.width]
+        self.data.row(i)
     }
     /// As a matrix (rows × width).
     pub fn to_matrix(&self) -> DMatrix<f64> {
-        DMatrix::from_row_slice(self.rows(), self.width, &self.data)
+        DMatrix::from_fn(self.rows(), self.width, |i, j| self.row(i)[j])
     }
 }
 
-/// A recorded run. Rows are recorded samples; every series (and `t`) is a block of one buffer.
+/// A recorded run. Rows are recorded samples; every series (and `t`) is a view on one
+/// row-major buffer.
 #[derive(Clone, Debug, Default)]
 pub struct Trajectory {
     /// Times.
@@ -243,12 +326,12 @@ impl Trajectory {
     }
 
     /// Takes the recording's one buffer out (moved when no clone of this trajectory shares
-    /// it, copied otherwise): `t` and each series lie at their [`Block::start`] (`t`: one
-    /// number a row, a series: `width` a row; read the starts first). The blocks read as
-    /// empty afterwards; the summary and `diverged` stay.
+    /// it, copied otherwise): row-major, `t.rows()` rows of `t.stride()` numbers, `t` and each
+    /// series at their [`Block::start`] in every row (read the starts first). The blocks read
+    /// as empty afterwards; the summary and `diverged` stay.
     pub fn into_buffer(&mut self) -> Vec<f64> {
         let buf = std::mem::take(&mut self.t.buf);
-        (self.t.start, self.t.len) = (0, 0);
+        self.t = Block::default();
         for sr in [
             &mut self.x,
             &mut self.x_hat,
@@ -266,111 +349,119 @@ impl Trajectory {
     }
 }
 
-/// `dst = src` for a recorded row: moves inlined up to 16 numbers (not a call to memcpy).
+/// Appends a recorded field: moves inlined up to 16 numbers (not a call to memcpy).
 #[inline(always)]
-fn copy_row(dst: &mut [f64], src: &[f64]) {
+fn push_row(buf: &mut Vec<f64>, src: &[f64]) {
     macro_rules! arms {
         ($($n:literal),*) => {
             match src.len() {
-                $( $n => {
-                    let d: &mut [f64; $n] = dst.try_into().expect("row");
-                    *d = *<&[f64; $n]>::try_from(src).expect("row");
-                } )*
-                _ => dst.copy_from_slice(src),
+                $( $n => buf.extend_from_slice(<&[f64; $n]>::try_from(src).expect("row")), )*
+                _ => buf.extend_from_slice(src),
             }
         };
     }
     arms!(1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)
 }
 
-/// The recording while the loop runs: each series a block of `cap` rows of one buffer,
-/// allocated up front (no reallocation) and filled row by row.
+/// Recorded rows between two passes of u0 at the true state over the recording (done while
+/// the rows are in L1: one dispatch for them all instead of one a row).
+const U0X_EVERY: usize = 32;
+
+/// The recording while the loop runs: one row-major buffer, `cap` rows reserved up front (no
+/// reallocation) and appended row by row. Appending leaves the reserved memory unwritten
+/// until the row is recorded (the crate forbids `unsafe`: a preallocated buffer would be
+/// zeroed first, a second pass over every page).
 struct Recorder {
     buf: Vec<f64>,
     /// Numbers per row of t, x, x̂, y, u, u0, u1, s, u0(x), γ.
     widths: [usize; 10],
-    /// Where each block starts (block k: `cap × Σ_{i<k} widths[i]`).
-    starts: [usize; 10],
-    /// Where each block's next row goes.
-    next: [usize; 10],
+    /// Σ widths.
+    stride: usize,
     cap: usize,
-    rows: usize,
+    /// Where u0(x) is in a row.
+    u0x_at: usize,
+    /// The rows whose u0(x) is written.
+    filled: usize,
 }
 
 impl Recorder {
     fn new(widths: [usize; 10], cap: usize) -> Self {
-        let mut starts = [0; 10];
-        let mut at = 0;
-        for (s, w) in starts.iter_mut().zip(&widths) {
-            *s = at;
-            at += cap * w;
-        }
+        let stride = widths.iter().sum();
         Recorder {
-            // Zeroed (calloc): fresh pages from the kernel are not touched here, reused ones
-            // are cleared once (the crate forbids `unsafe`, so no uninitialised buffer).
-            buf: vec![0.0; at],
+            buf: Vec::with_capacity(cap * stride),
             widths,
-            starts,
-            next: starts,
+            stride,
             cap,
-            rows: 0,
+            u0x_at: widths[..8].iter().sum(),
+            filled: 0,
         }
     }
 
-    /// Writes one row of every block: t, the three vector fields (x, x̂, y) and the m-wide ones
-    /// (`cap` counts the samples the loop records, so the rows reserved are never exceeded;
-    /// the fields have the blocks' widths).
-    #[inline]
-    fn record(&mut self, t: f64, vecs: [&[f64]; 3], inputs: [&[f64]; 6]) {
-        debug_assert!(self.rows < self.cap);
-        let (buf, next) = (&mut self.buf, &mut self.next);
-        buf[next[0]] = t;
-        next[0] += 1;
-        for (f, at) in vecs.iter().zip(&mut next[1..4]) {
-            copy_row(&mut buf[*at..*at + f.len()], f);
-            *at += f.len();
-        }
-        // m = 1 (most systems): six stores, not six calls to memcpy (the six have width m).
-        if inputs[0].len() == 1 {
-            for (f, at) in inputs.iter().zip(&mut next[4..]) {
-                buf[*at] = f[0];
-                *at += 1;
+    /// Appends one row: t, x, x̂, y and the step's u, u0, u1, s, then γ, u0(x) left at 0 for
+    /// [`Recorder::fill_u0x`] (`cap` counts the samples the loop records, so the rows reserved
+    /// are never exceeded). Out of line: the loop's registers are not spilled for it.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn record(
+        &mut self,
+        ctrl: &Controller,
+        t: f64,
+        x: &[f64],
+        y: &[f64],
+        st: &State,
+        u: &[f64],
+        g: &[f64],
+    ) {
+        let buf = &mut self.buf;
+        debug_assert!(buf.len() + self.stride <= buf.capacity());
+        buf.push(t);
+        push_row(buf, x);
+        push_row(buf, st.x_hat());
+        push_row(buf, y);
+        let (u0, u1, s) = (st.u0(), st.u1(), st.s());
+        // m = 1 (most systems): the six as one move.
+        if let ([u], [u0], [u1], [s], [g]) = (u, u0, u1, s, g) {
+            buf.extend_from_slice(&[*u, *u0, *u1, *s, 0.0, *g]);
+        } else {
+            for f in [u, u0, u1, s] {
+                push_row(buf, f);
             }
-            self.rows += 1;
-            return;
+            buf.resize(buf.len() + u.len(), 0.0);
+            push_row(buf, g);
         }
-        for (f, at) in inputs.iter().zip(&mut next[4..]) {
-            copy_row(&mut buf[*at..*at + f.len()], f);
-            *at += f.len();
+        if buf.len() >= (self.filled + U0X_EVERY) * self.stride {
+            self.fill_u0x(ctrl);
         }
-        self.rows += 1;
     }
 
-    /// The series of `tr`: the blocks moved down to `rows` rows each when fewer were
-    /// recorded than reserved (a diverged run), one buffer shared by all.
-    fn finish(mut self, tr: &mut Trajectory) {
-        let rows = self.rows;
-        let mut at = 0;
-        let mut starts = [0; 10];
-        for k in 0..10 {
-            let len = rows * self.widths[k];
-            if rows < self.cap {
-                self.buf
-                    .copy_within(self.starts[k]..self.starts[k] + len, at);
-            }
-            starts[k] = at;
-            at += len;
-        }
+    /// u0(x) = −(K(t) x + k(t)) of the rows recorded since the last pass, from their t and x
+    /// (bit for bit the controller's `lq_control` at the sample).
+    fn fill_u0x(&mut self, ctrl: &Controller) {
+        let from = self.filled * self.stride;
+        ctrl.lq_control_rows(&mut self.buf[from..], self.stride, 0, 1, self.u0x_at);
+        self.filled = self.buf.len() / self.stride;
+    }
+
+    /// The series of `tr`: views on the buffer (shrunk to the rows recorded when fewer were
+    /// recorded than reserved, a diverged run).
+    fn finish(mut self, ctrl: &Controller, tr: &mut Trajectory) {
+        self.fill_u0x(ctrl);
+        let rows = self.buf.len() / self.stride;
         if rows < self.cap {
-            self.buf.truncate(at);
             self.buf.shrink_to_fit();
         }
         let buf = Arc::new(self.buf);
-        let widths = self.widths;
+        let (widths, stride) = (self.widths, self.stride);
+        let mut starts = [0; 10];
+        for k in 1..10 {
+            starts[k] = starts[k - 1] + widths[k - 1];
+        }
         let block = |k: usize| Block {
             buf: buf.clone(),
             start: starts[k],
-            len: rows * widths[k],
+            width: widths[k],
+            stride,
+            rows,
         };
         let series = |k: usize| Series {
             width: widths[k],
@@ -388,7 +479,6 @@ impl Recorder {
         tr.gamma = series(9);
     }
 }
-
 /// [`simulate_with`] with `horizon`, `full_state` and `record_every`, other options default.
 pub fn simulate(
     ctrl: &Controller,
@@ -509,8 +599,8 @@ pub fn simulate_with(
     let rows =
         steps / opts.record_every + 1 + usize::from(!steps.is_multiple_of(opts.record_every));
     let mut rec = Recorder::new([1, n, n, p, m, m, m, m, m, m], rows);
-    // |x − x̂|² of each recorded row (summed in row order, as the settling time reads it).
-    let mut rec_err2: Vec<f64> = Vec::with_capacity(rows);
+    // |x − x̂| of each recorded row (for the settling time).
+    let mut rec_err: Vec<f64> = Vec::with_capacity(rows);
     let mut tr = Trajectory::default();
     let mut sm = Summary {
         settle_time,
@@ -602,11 +692,12 @@ pub fn simulate_with(
         if t >= t_c_from {
             converged_error = converged_error.max(en);
         }
-        // u0 at the true state: recorded, or on a settled sample whose gap could set a new max.
-        // (A NaN bound is never below: the sample is computed.)
+        // u0 at the true state on a settled sample whose gap could set a new max (a NaN bound
+        // is never below: the sample is computed); the recorded rows get theirs from the
+        // recorder, in passes over the rows.
         let below = |b: f64| b * b < gap2 * (1.0 - 1e-9);
         let gap_due = settled && settled_figures && !below(gap_bound.at(t, en, xn_norm));
-        if record || gap_due {
+        if gap_due {
             ctrl.lq_control(t, x, &mut row, &mut u0x);
         }
         // b(t) ≥ min b: the table is read only when the sample could set a new maximum.
@@ -656,8 +747,8 @@ pub fn simulate_with(
             u1_tv += dv.sqrt();
         }
         if record {
-            rec_err2.push(err.iter().fold(0.0, |s, e| s + e * e));
-            rec.record(t, [x, x_hat, yv], [&u, st.u0(), st.u1(), st.s(), &u0x, &g]);
+            rec_err.push(en);
+            rec.record(ctrl, t, x, yv, &st, &u, &g);
         }
         if j == steps {
             break;
@@ -671,21 +762,18 @@ pub fn simulate_with(
         }
         sim.advance(&ug, &d);
     }
-    rec.finish(&mut tr);
+    rec.finish(ctrl, &mut tr);
     sm.settled_u0_gap = gap2.sqrt();
     sm.settled_error_per_plant = plant_err2.iter().map(|e| e.sqrt()).collect();
     // Settling time from the recorded samples.
     let tol = opts.settle_tol.unwrap_or(0.05 * sm.max_state);
     sm.settle_tol = tol;
-    let mut settled_from: Option<f64> = None;
-    for (e2, t) in rec_err2.iter().zip(tr.t.iter()) {
-        if e2.sqrt() > tol {
-            settled_from = None;
-        } else if settled_from.is_none() {
-            settled_from = Some(*t);
-        }
-    }
-    sm.settling_time = settled_from;
+    // The first recorded row after the last one above tol (rows of NaN count as settled).
+    let settled_from = match rec_err.iter().rposition(|e| *e > tol) {
+        Some(i) => i + 1,
+        None => 0,
+    };
+    sm.settling_time = (settled_from < rec_err.len()).then(|| tr.t[settled_from]);
     if let (Some(w), Some(c), None) = (&opts.costs, costs, &tr.diverged) {
         let CostSum {
             running,
