@@ -6,7 +6,8 @@
 P1 (docs/method.md §6), dt = 1e-4, T = 5, in one process: runs with ``record_every=1`` and
 ``record_every=10**9`` alternate, each timed by wall clock and ``getrusage`` (CPU, minor page
 faults). The share is (best recorded − best unrecorded) / best recorded, by wall and by CPU;
-best-of because the machine is shared and the noise only ever adds time.
+best-of because the machine is shared and the noise only ever adds time. The first recorded
+run of the process is printed on its own: it faults in fresh pages for the recording.
 Not a test: run it by hand and copy the figures to BENCHMARKS.md.
 """
 
@@ -50,6 +51,8 @@ def main() -> None:
     w1, w9 = min(x[0] for x in rec), min(x[0] for x in bare)
     c1, c9 = min(x[1] for x in rec), min(x[1] for x in bare)
     print(f"recording share: {(w1 - w9) / w1 * 100:.1f} % (best wall), {(c1 - c9) / c1 * 100:.1f} % (best CPU)")
+    # The process's first recorded run maps fresh pages (later runs reuse the freed buffer).
+    print(f"first record_every=1 run: {rec[0][0] * 1e3:.2f} ms wall, {rec[0][2]} minor faults")
 
 
 if __name__ == "__main__":

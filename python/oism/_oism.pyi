@@ -395,6 +395,7 @@ class Controller:
     ) -> dict[str, Any]: ...
     def __reduce__(self) -> tuple[Any, ...]: ...
 
+# t and the series: column views on one row-major recording (not C-contiguous).
 @final
 class Trajectory:
     @property

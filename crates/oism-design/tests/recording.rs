@@ -28,14 +28,20 @@ fn check_layout(tr: &mut Trajectory) {
     let mut at = 1;
     let mut blocks = vec![(0, 1, tr.t.to_vec())];
     for s in tr.series() {
-        assert_eq!((s.data.start(), s.data.stride(), s.rows()), (at, stride, rows));
+        assert_eq!(
+            (s.data.start(), s.data.stride(), s.rows()),
+            (at, stride, rows)
+        );
         let by_rows: Vec<f64> = (0..rows).flat_map(|i| s.row(i).to_vec()).collect();
         let by_iter: Vec<f64> = s.data.iter().copied().collect();
         let by_index: Vec<f64> = (0..s.data.len()).map(|k| s.data[k]).collect();
         assert_eq!(s.data.iter().len(), rows * s.width);
         assert_eq!(by_iter, by_rows);
         assert_eq!(by_index, by_rows);
-        assert_eq!(s.to_matrix(), nalgebra::DMatrix::from_row_slice(rows, s.width, &by_rows));
+        assert_eq!(
+            s.to_matrix(),
+            nalgebra::DMatrix::from_row_slice(rows, s.width, &by_rows)
+        );
         assert_eq!(s.data.last(), by_rows.last());
         blocks.push((at, s.width, by_rows));
         at += s.width;
@@ -143,4 +149,76 @@ fn the_embedded_loop_checks_its_cost_weights() {
         "{:?}",
         r.err()
     );
+}
+
+/// `Controller::lq_control_rows` (u0 at the true state of recorded rows) is `lq_control` bit
+/// for bit, row by row: Hermite, linear and constant schedules, one input and more, t inside,
+/// on and beyond the grid.
+#[test]
+fn u0_rows_are_lq_control_bit_for_bit() {
+    use oism_core::{Controller, Table};
+    use oism_design::simulate::SplitMix64;
+    let mut ctrls = vec![paper(1e-3).0];
+    for i in 0..6 {
+        let (case, des) = testing::suite_case(i, 1.0);
+        let spec = ControllerSpec::new(Bound::Constant(case.q), case.mu, 1e-3);
+        ctrls.push(spec.from_design(&des).unwrap().0);
+    }
+    assert!(
+        ctrls.iter().any(|c| c.m() > 1),
+        "a case with two inputs or more"
+    );
+    let variants: Vec<Controller> = ctrls
+        .iter()
+        .flat_map(|c| {
+            let mut lin = c.config().clone();
+            lin.schedule.slopes.clear();
+            let mut one = c.config().clone();
+            one.schedule = Table::constant(c.config().schedule.row(0)).unwrap();
+            [
+                c.clone(),
+                Controller::new(lin).unwrap(),
+                Controller::new(one).unwrap(),
+            ]
+        })
+        .collect();
+    let mut rng = SplitMix64::new(7);
+    for c in &variants {
+        let (n, m) = (c.n(), c.m());
+        let horizon = c.config().horizon;
+        // A row: t, x, two numbers of other fields, the output, one more.
+        let (x_at, out_at) = (1, 1 + n + 2);
+        let stride = out_at + m + 1;
+        let rows = 50;
+        let mut buf: Vec<f64> = (0..rows * stride).map(|_| rng.normal()).collect();
+        for (i, r) in buf.chunks_exact_mut(stride).enumerate() {
+            r[0] = match i {
+                0 => 0.0,
+                1 => -0.1,
+                2 => horizon,
+                3 => horizon + 0.3,
+                4 => c.config().schedule.h * 3.0,
+                _ => rng.uniform() * horizon,
+            };
+        }
+        let mut want = buf.clone();
+        for r in want.chunks_exact_mut(stride) {
+            let mut out = vec![0.0; m];
+            c.lq_control(
+                r[0],
+                &r[x_at..x_at + n],
+                &mut vec![0.0; m * (n + 1)],
+                &mut out,
+            );
+            r[out_at..out_at + m].copy_from_slice(&out);
+        }
+        c.lq_control_rows(&mut buf, stride, 0, x_at, out_at);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&buf),
+            bits(&want),
+            "n̄ = {n}, m = {m}, hermite = {}",
+            c.config().schedule.is_hermite()
+        );
+    }
 }

@@ -37,7 +37,9 @@ fn recorded_width(c: &PyController) -> usize {
 }
 
 /// A recorded closed-loop run: rows are recorded samples (every `record_every`-th, and the
-/// last). The arrays are the trajectory's own (not copied on access).
+/// last). The arrays are the trajectory's own (not copied on access): column views on one
+/// row-major (rows, 1 + 2n̄ + p̄ + 6m) recording, as the loop wrote it, so they are not
+/// C-contiguous (``np.ascontiguousarray`` copies one where contiguous memory is needed).
 ///
 /// Made by :func:`oism.simulate`. ``len(traj)`` is the number of recorded rows.
 ///
@@ -154,7 +156,8 @@ impl PyTrajectory {
             .iter()
             .map(|s| (s.data.start(), s.width))
             .collect();
-        let base = PyArray1::from_vec(py, tr.into_buffer()).call_method1("reshape", ((rows, stride),))?;
+        let base =
+            PyArray1::from_vec(py, tr.into_buffer()).call_method1("reshape", ((rows, stride),))?;
         let all = PySlice::full(py);
         let t = base
             .get_item((all.clone(), t_start))?
