@@ -817,6 +817,50 @@ pub fn per_level(p: Profile, l: usize) -> Vec<Profile> {
     vec![p; l]
 }
 
+impl HermiteIntervals {
+    /// [`HermiteIntervals::u0`] row by row ([`Controller::lq_control_rows`]; `at`: where t,
+    /// x and the output are in a row): the same lookup and sums per row, the AVX2 dispatch
+    /// once.
+    fn u0_rows(&self, rows: &mut [f64], stride: usize, at: [usize; 3]) {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if let Some(s) = self.simd {
+            struct Rows<'a> {
+                s: pulp::x86::V3,
+                hi: &'a HermiteIntervals,
+                rows: &'a mut [f64],
+                stride: usize,
+                at: [usize; 3],
+            }
+            impl pulp::WithSimd for Rows<'_> {
+                type Output = ();
+                #[inline(always)]
+                fn with_simd<S: pulp::Simd>(self, _: S) {
+                    let ([t_at, x_at, out_at], n, m) = (self.at, self.hi.n, self.hi.m);
+                    for r in self.rows.chunks_exact_mut(self.stride) {
+                        let (a, b) = r.split_at_mut(out_at);
+                        let (blk, c) = self.hi.lookup(a[t_at]);
+                        v3::u0(self.s, blk, &a[x_at..x_at + n], c, &mut b[..m]);
+                    }
+                }
+            }
+            let r = Rows {
+                s,
+                hi: self,
+                rows,
+                stride,
+                at,
+            };
+            return pulp::Simd::vectorize(s, r);
+        }
+        let [t_at, x_at, out_at] = at;
+        for r in rows.chunks_exact_mut(stride) {
+            let (a, b) = r.split_at_mut(out_at);
+            let (blk, c) = self.lookup(a[t_at]);
+            hermite_u0(blk, &a[x_at..x_at + self.n], c, &mut b[..self.m]);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -880,49 +924,5 @@ mod tests {
             HermiteIntervals::new(&one, 3, 1).is_none(),
             "linear: no layout"
         );
-    }
-}
-
-impl HermiteIntervals {
-    /// [`HermiteIntervals::u0`] row by row ([`Controller::lq_control_rows`]; `at`: where t,
-    /// x and the output are in a row): the same lookup and sums per row, the AVX2 dispatch
-    /// once.
-    fn u0_rows(&self, rows: &mut [f64], stride: usize, at: [usize; 3]) {
-        #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        if let Some(s) = self.simd {
-            struct Rows<'a> {
-                s: pulp::x86::V3,
-                hi: &'a HermiteIntervals,
-                rows: &'a mut [f64],
-                stride: usize,
-                at: [usize; 3],
-            }
-            impl pulp::WithSimd for Rows<'_> {
-                type Output = ();
-                #[inline(always)]
-                fn with_simd<S: pulp::Simd>(self, _: S) {
-                    let ([t_at, x_at, out_at], n, m) = (self.at, self.hi.n, self.hi.m);
-                    for r in self.rows.chunks_exact_mut(self.stride) {
-                        let (a, b) = r.split_at_mut(out_at);
-                        let (blk, c) = self.hi.lookup(a[t_at]);
-                        v3::u0(self.s, blk, &a[x_at..x_at + n], c, &mut b[..m]);
-                    }
-                }
-            }
-            let r = Rows {
-                s,
-                hi: self,
-                rows,
-                stride,
-                at,
-            };
-            return pulp::Simd::vectorize(s, r);
-        }
-        let [t_at, x_at, out_at] = at;
-        for r in rows.chunks_exact_mut(stride) {
-            let (a, b) = r.split_at_mut(out_at);
-            let (blk, c) = self.lookup(a[t_at]);
-            hermite_u0(blk, &a[x_at..x_at + self.n], c, &mut b[..self.m]);
-        }
     }
 }
